@@ -1,0 +1,89 @@
+"""Log input/output: read any supported log into a :class:`Run`, write a run back.
+
+Formats, chosen by file name (case-insensitive):
+
+- ``.csv``, ``.csv.gz``: :mod:`calib.io.csv_log`.
+- ``.mcap``: JSON layout (:mod:`calib.io.mcap_json`, the default for writing)
+  or ROS 2 layout (:mod:`calib.io.mcap_ros2`, ``format="ros2"``); on reading,
+  the layout is detected from the schemas in the file.
+
+All channels are SI (s, rad, N m, N, m); see DATA.md.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from calib.io._files import require_file
+from calib.io._mcap_common import detect_layout
+from calib.io.csv_log import read_csv, write_csv
+from calib.io.errors import LogError
+from calib.io.mcap_json import read_mcap_json, write_mcap_json
+from calib.io.mcap_ros2 import read_mcap_ros2, write_mcap_ros2
+from calib.io.run import CHANNEL_UNITS, Run
+
+__all__ = [
+    "CHANNEL_UNITS",
+    "LogError",
+    "Run",
+    "log_kind",
+    "read_run",
+    "write_run",
+]
+
+_CSV_SUFFIXES = (".csv", ".csv.gz")
+_MCAP_FORMATS = ("json", "ros2")
+
+
+def log_kind(path: Path) -> str:
+    """``"csv"`` or ``"mcap"`` from the file name; :class:`LogError` otherwise."""
+    name = Path(path).name.lower()
+    if name.endswith(_CSV_SUFFIXES):
+        return "csv"
+    if name.endswith(".mcap"):
+        return "mcap"
+    raise LogError(path, "file", "unknown extension (expected .csv, .csv.gz or .mcap)")
+
+
+def read_run(path: Path | str) -> Run:
+    """Read a log file into a :class:`Run` (SI units, ``t`` in s).
+
+    Raises:
+        LogError: missing file, unknown extension, or any problem the format's
+            reader finds (one line: ``"<path>: <channel or 'file'>: <reason>"``).
+    """
+    path = Path(path)
+    require_file(path)
+    if log_kind(path) == "csv":
+        return read_csv(path)
+    if detect_layout(path) == "ros2":
+        return read_mcap_ros2(path)
+    return read_mcap_json(path)
+
+
+def write_run(run: Run, path: Path | str, format: str | None = None) -> None:
+    """Write ``run`` to ``path``, the format chosen by extension.
+
+    Args:
+        run: the run to write (SI units, ``t`` in s).
+        path: ``.csv``, ``.csv.gz`` or ``.mcap``.
+        format: for ``.mcap``, ``"json"`` (default) or ``"ros2"``; for CSV, None or
+            ``"csv"``. MCAP files are written chunked with zstd compression.
+
+    Raises:
+        LogError: unknown extension or format, or a run the format cannot hold.
+    """
+    path = Path(path)
+    kind = log_kind(path)
+    if kind == "csv":
+        if format not in (None, "csv"):
+            raise LogError(path, "file", f"format {format!r} does not fit a CSV file name")
+        write_csv(run, path)
+        return
+    fmt = format or "json"
+    if fmt == "json":
+        write_mcap_json(run, path)
+    elif fmt == "ros2":
+        write_mcap_ros2(run, path)
+    else:
+        raise LogError(path, "file", f"unknown MCAP format {fmt!r} (expected json or ros2)")

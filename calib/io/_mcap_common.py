@@ -1,0 +1,228 @@
+"""Pieces shared by the two MCAP layouts: time stamps, errors, metadata, alignment.
+
+Time: a sample at ``t`` seconds is logged at ``round(t * 1e9)`` ns (MCAP log
+time, and publish time); reading gives ``t = log_time / 1e9``. Times that are
+whole nanoseconds therefore round-trip exactly; others move by at most 0.5 ns.
+MCAP times are unsigned, so ``t`` must be >= 0 to be written.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import pandas as pd
+from mcap.exceptions import McapError
+from mcap.reader import McapReader, make_reader
+from mcap.records import Channel, Schema
+from mcap.stream_reader import StreamReader
+from mcap.well_known import SchemaEncoding
+from mcap.writer import CompressionType
+
+from calib.io._files import require_file
+from calib.io.checks import check_finite, check_increasing
+from calib.io.errors import LogError
+
+#: Name of the MCAP metadata record that holds ``Run.metadata``.
+METADATA_NAME = "calib"
+
+#: Metadata key the readers set when a channel had to be interpolated.
+ALIGNMENT_KEY = "io.alignment"
+
+Compression = Literal["zstd", "lz4", "none"]
+
+_COMPRESSION = {
+    "zstd": CompressionType.ZSTD,
+    "lz4": CompressionType.LZ4,
+    "none": CompressionType.NONE,
+}
+
+# Exceptions the mcap / zstandard / lz4 libraries raise on truncated or corrupt input.
+_CORRUPT: tuple[type[BaseException], ...] = (
+    McapError,
+    struct.error,
+    EOFError,
+    ValueError,
+    KeyError,
+    IndexError,
+    UnicodeDecodeError,
+    RuntimeError,
+    MemoryError,
+    OSError,
+)
+try:
+    import zstandard
+
+    _CORRUPT = (*_CORRUPT, zstandard.ZstdError)
+except ImportError:  # pragma: no cover - zstandard is a dependency
+    pass
+
+
+def compression_type(path: Path, compression: str) -> CompressionType:
+    """Map ``"zstd" | "lz4" | "none"`` to the mcap library's enum."""
+    try:
+        return _COMPRESSION[compression]
+    except KeyError:
+        raise LogError(
+            path, "file", f"unknown compression {compression!r} (use zstd, lz4 or none)"
+        ) from None
+
+
+def to_ns(path: Path, t: np.ndarray) -> np.ndarray:
+    """Sample times in s -> int64 ns log times, ``round(t * 1e9)``.
+
+    Raises:
+        LogError: negative times, or two samples closer than 1 ns.
+    """
+    if t.size and t[0] < 0:
+        raise LogError(path, "t", f"negative time {float(t[0])!r} s cannot be an MCAP log time")
+    ns = np.rint(t * 1e9).astype(np.int64)
+    if ns.size > 1 and not (np.diff(ns) > 0).all():
+        raise LogError(path, "t", "samples closer than 1 ns collide as MCAP log times")
+    return ns
+
+
+def to_seconds(ns: np.ndarray) -> np.ndarray:
+    """int64 ns log times -> float64 s."""
+    return ns.astype(np.float64) / 1e9
+
+
+@contextmanager
+def mcap_errors(path: Path) -> Iterator[None]:
+    """Turn the mcap library's (and codecs') exceptions into a one-line :class:`LogError`."""
+    try:
+        yield
+    except LogError:
+        raise
+    except _CORRUPT as exc:
+        raise LogError(
+            path, "file", f"corrupt or truncated MCAP ({type(exc).__name__}: {exc})"
+        ) from exc
+
+
+def read_metadata(reader: McapReader) -> dict[str, str]:
+    """Merge every metadata record named :data:`METADATA_NAME` (later ones win)."""
+    out: dict[str, str] = {}
+    for record in reader.iter_metadata():
+        if record.name == METADATA_NAME:
+            out.update(record.metadata)
+    return out
+
+
+def string_map(metadata: dict[str, str]) -> dict[str, str]:
+    """``Run.metadata`` as the str -> str map an MCAP metadata record needs."""
+    return {str(k): str(v) for k, v in metadata.items()}
+
+
+Layout = Literal["json", "ros2"]
+
+
+def detect_layout(path: Path) -> Layout:
+    """Which of DATA.md's two MCAP layouts ``path`` uses, from its schemas.
+
+    Channels with ``message_encoding: json`` (schema ``jsonschema``) mean the
+    JSON layout; ``cdr`` with ``ros2msg`` schemas mean ROS 2. Other channels
+    (for example a camera topic) are ignored.
+
+    Raises:
+        LogError: missing/corrupt file, both layouts present, or neither.
+    """
+    require_file(path)
+    encodings: set[tuple[str, str]] = set()
+    with mcap_errors(path), path.open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        if summary is not None and summary.channels:
+            for ch in summary.channels.values():
+                schema = summary.schemas.get(ch.schema_id)
+                encodings.add((ch.message_encoding, schema.encoding if schema else ""))
+        else:
+            f.seek(0)
+            schemas: dict[int, str] = {}
+            for record in StreamReader(f).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record.encoding
+                elif isinstance(record, Channel):
+                    encodings.add((record.message_encoding, schemas.get(record.schema_id, "")))
+    is_json = any(m == "json" and s in (SchemaEncoding.JSONSchema, "") for m, s in encodings)
+    is_ros2 = any(m == "cdr" and s == SchemaEncoding.ROS2 for m, s in encodings)
+    if is_json and is_ros2:
+        raise LogError(path, "file", "both JSON and ROS 2 channels present; cannot choose a layout")
+    if is_json:
+        return "json"
+    if is_ros2:
+        return "ros2"
+    found = ", ".join(sorted(f"{m}/{s or 'no schema'}" for m, s in encodings)) or "no channels"
+    raise LogError(
+        path,
+        "file",
+        f"unknown MCAP schema: need json/jsonschema or cdr/ros2msg channels, found {found}",
+    )
+
+
+class Series:
+    """Samples of one channel as it arrives: ns log times and values, appended per message.
+
+    Lists of Python ints/floats, converted to arrays once at the end, keep memory
+    at a few tens of bytes per sample.
+    """
+
+    __slots__ = ("ns", "topic", "values")
+
+    def __init__(self, topic: str) -> None:
+        self.topic = topic
+        self.ns: list[int] = []
+        self.values: list[float] = []
+
+    def append(self, ns: int, value: float) -> None:
+        """Add one sample (``ns``: log time in ns; ``value``: SI units)."""
+        self.ns.append(ns)
+        self.values.append(value)
+
+
+def assemble(
+    path: Path,
+    base: Series,
+    others: dict[str, Series],
+    metadata: dict[str, str],
+) -> pd.DataFrame:
+    """Put every channel on the time base of ``base`` (the theta topic).
+
+    A channel whose log times equal the base's is used as it is (this is the case
+    for files from our writers, so the round trip is exact). Any other channel is
+    linearly interpolated (``numpy.interp``) at the base times, holding its first
+    and last value outside its own time span; this is recorded in
+    ``metadata[ALIGNMENT_KEY]``.
+
+    Raises:
+        LogError: NaN/inf values, or time not strictly increasing on any topic.
+    """
+    base_ns = np.asarray(base.ns, dtype=np.int64)
+    t = to_seconds(base_ns)
+    check_increasing(path, base.topic, t)
+    theta = np.asarray(base.values, dtype=np.float64)
+    check_finite(path, "theta", theta, t)
+    columns: dict[str, np.ndarray] = {"t": t, "theta": theta}
+    interpolated: list[str] = []
+    for name, series in others.items():
+        ns = np.asarray(series.ns, dtype=np.int64)
+        values = np.asarray(series.values, dtype=np.float64)
+        ts = to_seconds(ns)
+        check_finite(path, name, values, ts)
+        if ns.shape == base_ns.shape and np.array_equal(ns, base_ns):
+            columns[name] = values
+            continue
+        if values.size == 0:
+            continue
+        check_increasing(path, series.topic, ts)
+        columns[name] = np.interp(t, ts, values)
+        interpolated.append(f"{name} ({series.topic})")
+    if interpolated:
+        metadata[ALIGNMENT_KEY] = f"linear interpolation onto {base.topic} times: " + ", ".join(
+            interpolated
+        )
+    return pd.DataFrame(columns)

@@ -1,0 +1,192 @@
+"""MCAP logs in DATA.md's JSON layout (``message_encoding: json``, schema ``jsonschema``).
+
+Topics and keys (each message a flat JSON object; keys are channel names, values
+numbers in SI units):
+
+=================  ==============================================================
+``/joint/state``   ``theta`` (rad); ``phi_alpha``, ``phi_beta``, ``theta_d`` (rad)
+``/joint/torque``  ``tau_m_alpha``, ``tau_m_beta`` (N m)
+``/joint/user``    ``tau_u`` (N m)
+``/joint/static``  ``f_tip`` (N), ``d_tip`` (m), ``d_axial`` (m)
+=================  ==============================================================
+
+The writer registers a topic only if the run has one of its channels, and puts
+only the channels the run has in its messages and schema. ``t`` is not a key: it
+is the log time (= publish time) ``round(t * 1e9)`` ns, and reads back as
+``log_time / 1e9`` s. ``Run.metadata`` goes into one MCAP metadata record named
+``calib``. Each channel's MCAP channel metadata maps key -> unit.
+
+The reader accepts any JSON channel, takes canonical keys from it (other keys
+are ignored; a key on two topics is an error), and puts every channel on the
+time base of the topic that carries ``theta`` (see
+:func:`calib.io._mcap_common.assemble`). Columns come back in canonical order
+(:data:`calib.io.run.CHANNEL_UNITS`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+from mcap.reader import make_reader
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import Writer
+
+from calib.io._files import require_file, sha256_file
+from calib.io._mcap_common import (
+    METADATA_NAME,
+    Compression,
+    Series,
+    assemble,
+    compression_type,
+    mcap_errors,
+    read_metadata,
+    string_map,
+    to_ns,
+)
+from calib.io.checks import canonical_order, check_data
+from calib.io.errors import LogError
+from calib.io.run import CHANNEL_UNITS, Run
+
+#: topic -> (schema name, channel keys in message order)
+TOPICS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "/joint/state": ("calib.JointState", ("theta", "phi_alpha", "phi_beta", "theta_d")),
+    "/joint/torque": ("calib.JointTorque", ("tau_m_alpha", "tau_m_beta")),
+    "/joint/user": ("calib.JointUser", ("tau_u",)),
+    "/joint/static": ("calib.JointStatic", ("f_tip", "d_tip", "d_axial")),
+}
+
+#: The topic whose log times are the run's time base.
+THETA_TOPIC = "/joint/state"
+
+
+def json_schema(topic: str, keys: list[str]) -> bytes:
+    """JSON Schema (draft 2020-12) of a message on ``topic`` carrying ``keys``."""
+    schema = {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": topic,
+        "type": "object",
+        "properties": {
+            k: {"type": "number", "description": f"{k} [{CHANNEL_UNITS[k]}]"} for k in keys
+        },
+        "required": keys,
+    }
+    return json.dumps(schema, separators=(",", ":")).encode()
+
+
+def write_mcap_json(
+    run: Run,
+    path: Path,
+    compression: Compression = "zstd",
+    chunked: bool = True,
+) -> None:
+    """Write ``run`` as an MCAP file in the JSON layout.
+
+    Args:
+        run: the run; ``t`` in s (>= 0), channels in SI units.
+        path: output ``.mcap`` file.
+        compression: chunk compression, ``"zstd"``, ``"lz4"`` or ``"none"``
+            (ignored when ``chunked`` is False).
+        chunked: group messages in (compressed) chunks with message indexes.
+
+    Raises:
+        LogError: the run fails :func:`calib.io.checks.check_data`, has negative
+            times, or samples closer than 1 ns.
+    """
+    path = Path(path)
+    check_data(path, run.data)
+    ctype = compression_type(path, compression)
+    data = run.data
+    ns = to_ns(path, data["t"].to_numpy(dtype=np.float64)).tolist()
+    with path.open("wb") as f:
+        writer = Writer(f, compression=ctype, use_chunking=chunked)
+        writer.start(profile="", library="calib.io.mcap_json")
+        plan: list[tuple[int, list[str], list[list[float]]]] = []
+        for topic, (schema_name, all_keys) in TOPICS.items():
+            keys = [k for k in all_keys if k in data.columns]
+            if not keys:
+                continue
+            schema_id = writer.register_schema(
+                schema_name, SchemaEncoding.JSONSchema, json_schema(topic, keys)
+            )
+            channel_id = writer.register_channel(
+                topic,
+                MessageEncoding.JSON,
+                schema_id,
+                metadata={k: CHANNEL_UNITS[k] for k in keys},
+            )
+            plan.append((channel_id, keys, [data[k].to_numpy(np.float64).tolist() for k in keys]))
+        writer.add_metadata(METADATA_NAME, string_map(run.metadata))
+        dumps = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode
+        for i, stamp in enumerate(ns):
+            for channel_id, keys, cols in plan:
+                payload = dumps({k: col[i] for k, col in zip(keys, cols, strict=True)})
+                writer.add_message(
+                    channel_id,
+                    log_time=stamp,
+                    data=payload.encode(),
+                    publish_time=stamp,
+                    sequence=i,
+                )
+        writer.finish()
+
+
+def _number(path: Path, key: str, value: object, topic: str, ns: int) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise LogError(path, key, f"non-numeric value {value!r} on {topic} at t={ns / 1e9!r} s")
+    out = float(value)
+    if not math.isfinite(out):
+        kind = "NaN" if math.isnan(out) else "infinite"
+        raise LogError(path, key, f"{kind} value on {topic} at t={ns / 1e9!r} s")
+    return out
+
+
+def read_mcap_json(path: Path) -> Run:
+    """Read an MCAP file in the JSON layout.
+
+    Returns:
+        Run with float64 channels in SI units on the ``theta`` topic's time base
+        (``t = log_time / 1e9`` s), the ``calib`` metadata record as ``metadata``,
+        ``source`` = ``path``, ``sha256`` = hex digest of the file's bytes.
+
+    Raises:
+        LogError: missing or corrupt file, no ``theta``, a non-object message,
+            non-numeric or non-finite value, duplicate or decreasing times.
+    """
+    path = Path(path)
+    require_file(path)
+    digest = sha256_file(path)
+    series: dict[str, Series] = {}
+    with mcap_errors(path), path.open("rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        metadata = read_metadata(reader)
+        loads = json.loads
+        for _schema, channel, message in reader.iter_messages(log_time_order=True):
+            if channel.message_encoding != MessageEncoding.JSON:
+                continue
+            topic = channel.topic
+            try:
+                obj = loads(message.data)
+            except (ValueError, UnicodeDecodeError) as exc:
+                raise LogError(path, topic, f"message is not valid JSON ({exc})") from exc
+            if not isinstance(obj, dict):
+                raise LogError(path, topic, "message is not a JSON object")
+            ns = message.log_time
+            for key, value in obj.items():
+                if key not in CHANNEL_UNITS or key == "t":
+                    continue
+                s = series.get(key)
+                if s is None:
+                    s = series[key] = Series(topic)
+                elif s.topic != topic:
+                    raise LogError(path, key, f"channel on two topics, {s.topic} and {topic}")
+                s.append(ns, _number(path, key, value, topic, ns))
+    if "theta" not in series:
+        have = ", ".join(series) or "none"
+        raise LogError(path, "theta", f"missing channel (channels present: {have})")
+    base = series.pop("theta")
+    data = canonical_order(assemble(path, base, series, metadata))
+    check_data(path, data)
+    return Run(data=data, metadata=metadata, source=path, sha256=digest)

@@ -1,0 +1,378 @@
+"""MCAP logs in DATA.md's ROS 2 layout (``message_encoding: cdr``, schema ``ros2msg``).
+
+Layout written and read (what ``ros2 bag record -s mcap`` of these topics gives):
+
+``/joint_states`` -- ``sensor_msgs/msg/JointState``
+    ``name``: ``joint``, then ``worm_alpha`` if the run has ``phi_alpha`` or
+    ``tau_m_alpha``, then ``worm_beta`` likewise (a single-worm rig has only
+    ``joint``, ``worm_alpha``). ``position``: ``theta``, ``phi_alpha``,
+    ``phi_beta`` (rad). ``effort``: 0.0 for ``joint``, ``tau_m_alpha``,
+    ``tau_m_beta`` (N m, motor torque at the worm shaft). ``velocity`` is empty.
+    JointState has one name list for all arrays, so a worm that has a torque but
+    no angle channel gets position NaN (and one with an angle but no torque gets
+    effort NaN). **The reader treats a worm position or effort that is NaN in
+    every message as an absent channel**; NaN in only some messages is an error.
+``/handle/wrench`` -- ``geometry_msgs/msg/WrenchStamped``
+    ``wrench.torque.z`` = ``tau_u`` (N m); the other components are 0.
+    Written only if the run has ``tau_u``.
+``/joint_demand`` -- ``sensor_msgs/msg/JointState``
+    ``name`` = [``joint``], ``position`` = [``theta_d``] (rad), ``velocity`` and
+    ``effort`` empty. Not in DATA.md's list; written only if the run has
+    ``theta_d``.
+
+Header stamps and log times (= publish times) are the sample time,
+``round(t * 1e9)`` ns; ``frame_id`` is empty. The reader uses the log time
+(DATA.md) and puts every channel on the ``/joint_states`` time base (see
+:func:`calib.io._mcap_common.assemble`). The static-test channels (``f_tip``,
+``d_tip``, ``d_axial``) have no ROS 2 topic here: writing them raises
+:class:`LogError` (use the JSON layout or CSV). ``Run.metadata`` goes into one
+MCAP metadata record named ``calib``.
+
+Schemas are written as ROS 2 writes them: the ``.msg`` text of the type, then
+each dependency after a line of 80 ``=`` and a ``MSG: pkg/Type`` line.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.reader import make_reader
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap_ros2.decoder import DecoderFactory
+from mcap_ros2.writer import Writer
+
+from calib.io._files import require_file, sha256_file
+from calib.io._mcap_common import (
+    METADATA_NAME,
+    Compression,
+    Series,
+    assemble,
+    compression_type,
+    mcap_errors,
+    read_metadata,
+    string_map,
+    to_ns,
+)
+from calib.io.checks import canonical_order, check_data
+from calib.io.errors import LogError
+from calib.io.run import Run
+
+JOINT_STATES = "/joint_states"
+HANDLE_WRENCH = "/handle/wrench"
+JOINT_DEMAND = "/joint_demand"
+
+JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
+WRENCH_STAMPED_TYPE = "geometry_msgs/msg/WrenchStamped"
+
+#: topic -> accepted schema names
+TOPIC_TYPES: dict[str, tuple[str, ...]] = {
+    JOINT_STATES: (JOINT_STATE_TYPE, "sensor_msgs/JointState"),
+    HANDLE_WRENCH: (WRENCH_STAMPED_TYPE, "geometry_msgs/WrenchStamped"),
+    JOINT_DEMAND: (JOINT_STATE_TYPE, "sensor_msgs/JointState"),
+}
+
+JOINT_NAME = "joint"
+#: worm joint name -> (position channel, effort channel)
+WORMS: dict[str, tuple[str, str]] = {
+    "worm_alpha": ("phi_alpha", "tau_m_alpha"),
+    "worm_beta": ("phi_beta", "tau_m_beta"),
+}
+
+#: Channels this layout cannot carry.
+UNSUPPORTED = ("f_tip", "d_tip", "d_axial")
+
+SEPARATOR = "=" * 80
+
+# .msg texts as shipped with ROS 2 (Humble); dependencies keyed "pkg/Type".
+_MSG: dict[str, str] = {
+    "sensor_msgs/JointState": """\
+# This is a message that holds data to describe the state of a set of torque controlled joints.
+#
+# The state of each joint (revolute or prismatic) is defined by:
+#  * the position of the joint (rad or m),
+#  * the velocity of the joint (rad/s or m/s) and
+#  * the effort that is applied in the joint (Nm or N).
+#
+# Each joint is uniquely identified by its name
+# The header specifies the time at which the joint states were recorded. All the joint states
+# in one message have to be recorded at the same time.
+#
+# This message consists of a multiple arrays, one for each part of the joint state.
+# The goal is to make each of the fields optional. When e.g. your joints have no
+# effort associated with them, you can leave the effort array empty.
+#
+# All arrays in this message should have the same size, or be empty.
+# This is the only way to uniquely associate the joint name with the correct
+# states.
+
+std_msgs/Header header
+
+string[] name
+float64[] position
+float64[] velocity
+float64[] effort
+""",
+    "geometry_msgs/WrenchStamped": """\
+# A wrench with reference coordinate frame and timestamp
+
+std_msgs/Header header
+Wrench wrench
+""",
+    "std_msgs/Header": """\
+# Standard metadata for higher-level stamped data types.
+# This is generally used to communicate timestamped data
+# in a particular coordinate frame.
+
+# Two-integer timestamp that is expressed as seconds and nanoseconds.
+builtin_interfaces/Time stamp
+
+# Transform frame with which this data is associated.
+string frame_id
+""",
+    "builtin_interfaces/Time": """\
+# This message communicates ROS Time defined here:
+# https://design.ros2.org/articles/clock_and_time.html
+
+# The seconds component, valid over all int32 values.
+int32 sec
+
+# The nanoseconds component, valid in the range [0, 1e9).
+uint32 nanosec
+""",
+    "geometry_msgs/Wrench": """\
+# This represents force in free space, separated into its linear and angular parts.
+
+Vector3  force
+Vector3  torque
+""",
+    "geometry_msgs/Vector3": """\
+# This represents a vector in free space.
+
+# This is semantically different than a point.
+# A vector is always anchored at the origin.
+# When a transform is applied to a vector, it is not applied to the translation.
+
+float64 x
+float64 y
+float64 z
+""",
+}
+
+_DEPENDENCIES: dict[str, tuple[str, ...]] = {
+    "sensor_msgs/JointState": ("std_msgs/Header", "builtin_interfaces/Time"),
+    "geometry_msgs/WrenchStamped": (
+        "std_msgs/Header",
+        "builtin_interfaces/Time",
+        "geometry_msgs/Wrench",
+        "geometry_msgs/Vector3",
+    ),
+}
+
+
+def msg_definition(datatype: str) -> str:
+    """Concatenated ROS 2 message definition of ``datatype`` (``pkg/msg/Type``).
+
+    The type's own text comes first, then for each dependency a separator line
+    of 80 ``=``, a ``MSG: pkg/Type`` line and that type's text, as rosbag2 writes
+    the schema of an MCAP channel.
+    """
+    pkg, _, name = datatype.split("/")
+    short = f"{pkg}/{name}"
+    parts = [_MSG[short]]
+    for dep in _DEPENDENCIES[short]:
+        parts.append(f"{SEPARATOR}\nMSG: {dep}\n{_MSG[dep]}")
+    return "\n".join(parts)
+
+
+def _header(ns: int) -> dict[str, Any]:
+    sec, nanosec = divmod(ns, 1_000_000_000)
+    return {"stamp": {"sec": sec, "nanosec": nanosec}, "frame_id": ""}
+
+
+def _column(run: Run, name: str, n: int) -> list[float]:
+    if name in run.data.columns:
+        return run.data[name].to_numpy(np.float64).tolist()
+    return [math.nan] * n
+
+
+def write_mcap_ros2(run: Run, path: Path, compression: Compression = "zstd") -> None:
+    """Write ``run`` as a chunked MCAP file in the ROS 2 layout (see module docstring).
+
+    Args:
+        run: the run; ``t`` in s (>= 0), channels in SI units.
+        path: output ``.mcap`` file.
+        compression: chunk compression, ``"zstd"``, ``"lz4"`` or ``"none"``.
+
+    Raises:
+        LogError: the run fails :func:`calib.io.checks.check_data`, has negative
+            times or samples closer than 1 ns, or has static-test channels.
+    """
+    path = Path(path)
+    check_data(path, run.data)
+    for name in UNSUPPORTED:
+        if name in run.data.columns:
+            raise LogError(
+                path, name, "no ROS 2 topic for this channel; write the JSON layout or CSV"
+            )
+    ctype = compression_type(path, compression)
+    cols = set(run.data.columns)
+    ns = to_ns(path, run.data["t"].to_numpy(dtype=np.float64)).tolist()
+    n = len(ns)
+    worms = [w for w, chans in WORMS.items() if cols.intersection(chans)]
+    names = [JOINT_NAME, *worms]
+    position = [_column(run, "theta", n)] + [_column(run, WORMS[w][0], n) for w in worms]
+    effort = [[0.0] * n] + [_column(run, WORMS[w][1], n) for w in worms]
+    tau_u = _column(run, "tau_u", n) if "tau_u" in cols else None
+    theta_d = _column(run, "theta_d", n) if "theta_d" in cols else None
+    with path.open("wb") as f:
+        writer = Writer(f, compression=ctype)
+        js = writer.register_msgdef(JOINT_STATE_TYPE, msg_definition(JOINT_STATE_TYPE))
+        ws = None
+        if tau_u is not None:
+            ws = writer.register_msgdef(WRENCH_STAMPED_TYPE, msg_definition(WRENCH_STAMPED_TYPE))
+        writer.add_metadata(METADATA_NAME, string_map(run.metadata))
+        for i, stamp in enumerate(ns):
+            header = _header(stamp)
+            state = {
+                "header": header,
+                "name": names,
+                "position": [p[i] for p in position],
+                "velocity": [],
+                "effort": [e[i] for e in effort],
+            }
+            writer.write_message(JOINT_STATES, js, state, stamp, stamp, i)
+            if ws is not None and tau_u is not None:
+                wrench = {
+                    "header": header,
+                    "wrench": {
+                        "force": {"x": 0.0, "y": 0.0, "z": 0.0},
+                        "torque": {"x": 0.0, "y": 0.0, "z": tau_u[i]},
+                    },
+                }
+                writer.write_message(HANDLE_WRENCH, ws, wrench, stamp, stamp, i)
+            if theta_d is not None:
+                demand = {
+                    "header": header,
+                    "name": [JOINT_NAME],
+                    "position": [theta_d[i]],
+                    "velocity": [],
+                    "effort": [],
+                }
+                writer.write_message(JOINT_DEMAND, js, demand, stamp, stamp, i)
+        writer.finish()
+
+
+def _at(values: Any, i: int) -> float:
+    return float(values[i]) if i < len(values) else math.nan
+
+
+class _Collector:
+    """Accumulates decoded messages into per-channel :class:`Series`."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.theta = Series(JOINT_STATES)
+        self.others: dict[str, Series] = {}
+
+    def _series(self, channel: str, topic: str) -> Series:
+        s = self.others.get(channel)
+        if s is None:
+            s = self.others[channel] = Series(topic)
+        return s
+
+    def joint_states(self, msg: Any, ns: int) -> None:
+        names = list(msg.name)
+        if JOINT_NAME not in names:
+            raise LogError(
+                self.path,
+                "theta",
+                f"no joint named {JOINT_NAME!r} on {JOINT_STATES} at t={ns / 1e9!r} s",
+            )
+        self.theta.append(ns, _at(msg.position, names.index(JOINT_NAME)))
+        for worm, (pos_channel, eff_channel) in WORMS.items():
+            if worm in names:
+                i = names.index(worm)
+                pos, eff = _at(msg.position, i), _at(msg.effort, i)
+            elif pos_channel in self.others or eff_channel in self.others:
+                pos = eff = math.nan
+            else:
+                continue
+            self._series(pos_channel, JOINT_STATES).append(ns, pos)
+            self._series(eff_channel, JOINT_STATES).append(ns, eff)
+
+    def wrench(self, msg: Any, ns: int) -> None:
+        self._series("tau_u", HANDLE_WRENCH).append(ns, float(msg.wrench.torque.z))
+
+    def demand(self, msg: Any, ns: int) -> None:
+        names = list(msg.name)
+        if JOINT_NAME in names:
+            value = _at(msg.position, names.index(JOINT_NAME))
+            self._series("theta_d", JOINT_DEMAND).append(ns, value)
+
+    def drop_absent(self) -> None:
+        """Remove worm channels that are NaN in every message (absent, see module doc)."""
+        for worm_channels in WORMS.values():
+            for name in worm_channels:
+                s = self.others.get(name)
+                if s is not None and all(math.isnan(v) for v in s.values):
+                    del self.others[name]
+
+
+def read_mcap_ros2(path: Path) -> Run:
+    """Read an MCAP file in the ROS 2 layout (see module docstring).
+
+    Returns:
+        Run with float64 channels in SI units on the ``/joint_states`` time base
+        (``t = log_time / 1e9`` s), columns in canonical order, the ``calib``
+        metadata record as ``metadata``, ``source`` = ``path``, ``sha256`` = hex
+        digest of the file's bytes.
+
+    Raises:
+        LogError: missing or corrupt file, a topic with an unexpected schema,
+            no ``joint`` position (theta), NaN/inf values, duplicate times.
+    """
+    path = Path(path)
+    require_file(path)
+    digest = sha256_file(path)
+    factory = DecoderFactory()
+    collect = _Collector(path)
+    handlers = {
+        JOINT_STATES: collect.joint_states,
+        HANDLE_WRENCH: collect.wrench,
+        JOINT_DEMAND: collect.demand,
+    }
+    decoders: dict[int, Any] = {}
+    with mcap_errors(path), path.open("rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        metadata = read_metadata(reader)
+        for schema, channel, message in reader.iter_messages(
+            topics=list(TOPIC_TYPES), log_time_order=True
+        ):
+            decode = decoders.get(channel.id)
+            if decode is None:
+                expected = TOPIC_TYPES[channel.topic]
+                if (
+                    schema is None
+                    or channel.message_encoding != MessageEncoding.CDR
+                    or schema.encoding != SchemaEncoding.ROS2
+                    or schema.name not in expected
+                ):
+                    got = f"{schema.name} ({schema.encoding})" if schema else "no schema"
+                    raise LogError(
+                        path,
+                        channel.topic,
+                        f"unknown schema {got}, encoding {channel.message_encoding}; "
+                        f"expected {expected[0]} (ros2msg, cdr)",
+                    )
+                decode = factory.decoder_for(channel.message_encoding, schema)
+                decoders[channel.id] = decode
+            handlers[channel.topic](decode(message.data), message.log_time)
+    if not collect.theta.ns:
+        raise LogError(path, "theta", f"missing channel (no messages on {JOINT_STATES})")
+    collect.drop_absent()
+    data = canonical_order(assemble(path, collect.theta, collect.others, metadata))
+    check_data(path, data)
+    return Run(data=data, metadata=metadata, source=path, sha256=digest)

@@ -1,0 +1,196 @@
+"""Case-I mechanics of the dual-worm joint (MODEL.md), vectorised and defined once.
+
+The primitive kernels (``mu_stribeck``, ``delta``, ``reflected``, ...) take only
+floats or numpy arrays and use nothing but numpy ufuncs, so the simulator
+compiles the very same functions with numba. The ``*_of`` wrappers take a
+:class:`~calib.model.params.PlantParams`.
+
+Notation (MODEL.md): ``s`` is the direction of motion (+1 clockwise, -1
+anticlockwise), ``v`` the worm surface speed in m/s (``xdot`` for alpha,
+``ydot`` for beta), ``sigma`` the flank orientation (+1 for a flank that pushes
+the wheel in +theta, as alpha's leading flank does; -1 for beta's leading
+flank, or alpha's trailing flank on a single-worm rig).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from calib.model.params import PlantParams
+
+FloatOrArray = float | NDArray[np.float64]
+
+
+def mu_stribeck(v: ArrayLike, mu_s: float, mu_d: float, epsilon: float, gamma: float):
+    """Stribeck friction coefficient (MODEL.md eq 4/5, exponent sign corrected).
+
+    ``mu(v) = mu_d + (mu_s - mu_d) * exp(-|v| / (epsilon cos gamma))``, v in m/s.
+    """
+    return mu_d + (mu_s - mu_d) * np.exp(-np.abs(v) / (epsilon * np.cos(gamma)))
+
+
+def delta(mu: ArrayLike, s: ArrayLike, gamma: float, sigma: ArrayLike):
+    """Mesh factor Delta of a flank (MODEL.md eq 6).
+
+    ``sigma=+1`` gives Delta_alpha, ``sigma=-1`` Delta_beta:
+    ``(sin g + sigma mu s cos g) / (cos g - sigma mu s sin g)``.
+    """
+    sm = sigma * mu * s
+    return (np.sin(gamma) + sm * np.cos(gamma)) / (np.cos(gamma) - sm * np.sin(gamma))
+
+
+def reflected(
+    q_theta: float,
+    q_alpha: float,
+    q_beta: float,
+    r_theta: float,
+    r_alpha: float,
+    r_beta: float,
+    gamma: float,
+    d_alpha: ArrayLike,
+    d_beta: ArrayLike,
+):
+    """Link-referred total of eq (7): ``q_theta + q_a r_t^2/(D_a r_a^2 tan g) + (beta)``.
+
+    With inertias it is ``J_T`` (kg m^2), with dampings ``C_T`` (N m s/rad).
+    Pass ``q_beta = 0`` for a single-worm rig.
+    """
+    tg = np.tan(gamma)
+    return (
+        q_theta
+        + q_alpha * r_theta**2 / (d_alpha * r_alpha**2 * tg)
+        + q_beta * r_theta**2 / (d_beta * r_beta**2 * tg)
+    )
+
+
+def worm_speed(theta_dot: ArrayLike, r_theta: float, gamma: float):
+    """Worm surface speed (m/s) of rigid case-I motion at link speed ``theta_dot`` (rad/s).
+
+    ``x = theta r_theta / tan(gamma)`` (the same for both worms).
+    """
+    return np.asarray(theta_dot) * r_theta / np.tan(gamma)
+
+
+def _direction(theta_dot: ArrayLike, s: ArrayLike | None) -> NDArray[np.float64]:
+    """sgn(theta_dot), with ``s`` supplying the direction where the joint is at rest."""
+    d = np.sign(np.asarray(theta_dot, dtype=float))
+    if s is not None:
+        d = np.where(d == 0.0, np.asarray(s, dtype=float), d)
+    return d
+
+
+def deltas_of(
+    p: PlantParams, theta_dot: ArrayLike, s: ArrayLike | None = None, static: bool = False
+) -> tuple[FloatOrArray, FloatOrArray]:
+    """(Delta_alpha, Delta_beta) at link speed ``theta_dot`` (rad/s).
+
+    ``s`` gives the direction where ``theta_dot == 0``; ``static=True`` uses mu_s.
+    """
+    d = _direction(theta_dot, s)
+    v = worm_speed(theta_dot, p.r_theta, p.gamma)
+    if static:
+        mu_a, mu_b = p.mu_s_alpha, p.mu_s_beta
+    else:
+        mu_a = mu_stribeck(v, p.mu_s_alpha, p.mu_d_alpha, p.epsilon, p.gamma)
+        mu_b = mu_stribeck(v, p.mu_s_beta, p.mu_d_beta, p.epsilon, p.gamma)
+    return delta(mu_a, d, p.gamma, 1.0), delta(mu_b, d, p.gamma, -1.0)
+
+
+def J_T_of(p: PlantParams, theta_dot: ArrayLike, s: ArrayLike | None = None) -> FloatOrArray:
+    """Total link-referred inertia J_T (kg m^2) of eq (7), dual-worm rig."""
+    da, db = deltas_of(p, theta_dot, s)
+    return reflected(p.J_theta, p.J_alpha, p.J_beta, p.r_theta, p.r_alpha, p.r_beta, p.gamma, da, db)
+
+
+def C_T_of(p: PlantParams, theta_dot: ArrayLike, s: ArrayLike | None = None) -> FloatOrArray:
+    """Total link-referred damping C_T (N m s/rad) of eq (7), dual-worm rig."""
+    da, db = deltas_of(p, theta_dot, s)
+    return reflected(p.C_theta, p.C_alpha, p.C_beta, p.r_theta, p.r_alpha, p.r_beta, p.gamma, da, db)
+
+
+def link_torque_of(
+    p: PlantParams,
+    tau_u: ArrayLike,
+    tau_m_alpha: ArrayLike,
+    tau_m_beta: ArrayLike,
+    theta_dot: ArrayLike,
+    s: ArrayLike | None = None,
+) -> FloatOrArray:
+    """Right-hand side of eq (7) (N m): ``tau_u + tau_ma r_t/(D_a r_a) + tau_mb r_t/(D_b r_b)``."""
+    da, db = deltas_of(p, theta_dot, s)
+    return (
+        np.asarray(tau_u)
+        + np.asarray(tau_m_alpha) * p.r_theta / (da * p.r_alpha)
+        + np.asarray(tau_m_beta) * p.r_theta / (db * p.r_beta)
+    )
+
+
+def contact_forces_of(
+    p: PlantParams,
+    tau_m_alpha: ArrayLike,
+    tau_m_beta: ArrayLike,
+    theta_dot: ArrayLike,
+    theta_ddot: ArrayLike,
+    s: ArrayLike | None = None,
+) -> tuple[FloatOrArray, FloatOrArray]:
+    """Normal contact forces (F_Na, F_Nb) in N from eqs (1) and (3), rigid case I.
+
+    Both must be positive for case I; a negative one means that flank lifts.
+    """
+    d = _direction(theta_dot, s)
+    tg, sg, cg = np.tan(p.gamma), np.sin(p.gamma), np.cos(p.gamma)
+    xd = np.asarray(theta_dot) * p.r_theta / tg
+    xdd = np.asarray(theta_ddot) * p.r_theta / tg
+    mu_a = mu_stribeck(xd, p.mu_s_alpha, p.mu_d_alpha, p.epsilon, p.gamma)
+    mu_b = mu_stribeck(xd, p.mu_s_beta, p.mu_d_beta, p.epsilon, p.gamma)
+    f_a = np.asarray(tau_m_alpha) / p.r_alpha
+    f_b = np.asarray(tau_m_beta) / p.r_beta
+    m_a, m_b = p.J_alpha / p.r_alpha**2, p.J_beta / p.r_beta**2
+    c_a, c_b = p.C_alpha / p.r_alpha**2, p.C_beta / p.r_beta**2
+    f_na = (f_a - m_a * xdd - c_a * xd) / (sg + mu_a * d * cg)
+    f_nb = (m_b * xdd + c_b * xd - f_b) / (sg - mu_b * d * cg)
+    return f_na, f_nb
+
+
+def self_locking_factor(mu_s: float, gamma: float) -> float:
+    """A = (sin g - mu_s cos g)/(cos g + mu_s sin g) of eqs (11)/(13); negative when self-locking."""
+    return (np.sin(gamma) - mu_s * np.cos(gamma)) / (np.cos(gamma) + mu_s * np.sin(gamma))
+
+
+def follower_factor(mu_s: float, gamma: float) -> float:
+    """B = (cos g - mu_s sin g)/(sin g + mu_s cos g) of eqs (11)/(13)."""
+    return (np.cos(gamma) - mu_s * np.sin(gamma)) / (np.sin(gamma) + mu_s * np.cos(gamma))
+
+
+def breakaway_threshold_alpha(p: PlantParams, tau_u: ArrayLike, tau_m_beta: ArrayLike):
+    """Eq (11): alpha torque (N m) below which anticlockwise motion starts.
+
+    Motion in -theta starts when ``tau_m_alpha`` is below the returned value,
+    the returned value is negative, and ``tau_m_beta < 0`` (see
+    :func:`breakaway_negative`).
+    """
+    a_a = self_locking_factor(p.mu_s_alpha, p.gamma)
+    b_b = follower_factor(p.mu_s_beta, p.gamma)
+    rhs = -(np.asarray(tau_u) / p.r_theta) * a_a - (np.asarray(tau_m_beta) / p.r_beta) * a_a * b_b
+    return p.r_alpha * rhs
+
+
+def breakaway_threshold_beta(p: PlantParams, tau_u: ArrayLike, tau_m_alpha: ArrayLike):
+    """Eq (13): beta torque (N m) above which clockwise motion starts."""
+    a_b = self_locking_factor(p.mu_s_beta, p.gamma)
+    b_a = follower_factor(p.mu_s_alpha, p.gamma)
+    rhs = -(np.asarray(tau_u) / p.r_theta) * a_b - (np.asarray(tau_m_alpha) / p.r_alpha) * a_b * b_a
+    return p.r_beta * rhs
+
+
+def breakaway_negative(p: PlantParams, tau_u, tau_m_alpha, tau_m_beta):
+    """Eq (11) as a condition: anticlockwise motion can start from rest."""
+    thr = breakaway_threshold_alpha(p, tau_u, tau_m_beta)
+    return (np.asarray(tau_m_alpha) < thr) & (thr < 0.0) & (np.asarray(tau_m_beta) < 0.0)
+
+
+def breakaway_positive(p: PlantParams, tau_u, tau_m_alpha, tau_m_beta):
+    """Eq (13) as a condition: clockwise motion can start from rest."""
+    thr = breakaway_threshold_beta(p, tau_u, tau_m_alpha)
+    return (np.asarray(tau_m_beta) > thr) & (thr > 0.0) & (np.asarray(tau_m_alpha) > 0.0)
