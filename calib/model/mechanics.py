@@ -100,13 +100,17 @@ def deltas_of(
 def J_T_of(p: PlantParams, theta_dot: ArrayLike, s: ArrayLike | None = None) -> FloatOrArray:
     """Total link-referred inertia J_T (kg m^2) of eq (7), dual-worm rig."""
     da, db = deltas_of(p, theta_dot, s)
-    return reflected(p.J_theta, p.J_alpha, p.J_beta, p.r_theta, p.r_alpha, p.r_beta, p.gamma, da, db)
+    return reflected(
+        p.J_theta, p.J_alpha, p.J_beta, p.r_theta, p.r_alpha, p.r_beta, p.gamma, da, db
+    )
 
 
 def C_T_of(p: PlantParams, theta_dot: ArrayLike, s: ArrayLike | None = None) -> FloatOrArray:
     """Total link-referred damping C_T (N m s/rad) of eq (7), dual-worm rig."""
     da, db = deltas_of(p, theta_dot, s)
-    return reflected(p.C_theta, p.C_alpha, p.C_beta, p.r_theta, p.r_alpha, p.r_beta, p.gamma, da, db)
+    return reflected(
+        p.C_theta, p.C_alpha, p.C_beta, p.r_theta, p.r_alpha, p.r_beta, p.gamma, da, db
+    )
 
 
 def link_torque_of(
@@ -154,7 +158,7 @@ def contact_forces_of(
 
 
 def self_locking_factor(mu_s: float, gamma: float) -> float:
-    """A = (sin g - mu_s cos g)/(cos g + mu_s sin g) of eqs (11)/(13); negative when self-locking."""
+    """A = (sin g - mu_s cos g)/(cos g + mu_s sin g) of eqs (11)/(13); < 0 when self-locking."""
     return (np.sin(gamma) - mu_s * np.cos(gamma)) / (np.cos(gamma) + mu_s * np.sin(gamma))
 
 

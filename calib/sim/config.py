@@ -12,10 +12,9 @@ class SimConfig:
 
     Attributes:
         substeps: plant steps per control period (20 at 600 Hz = 12 kHz).
-        k_tooth: mesh tooth stiffness per worm, N m/rad at the link; the plant
-            file's ``end_float_compliance`` is added in series.
-        zeta_n, zeta_t: damping ratios of the normal mesh spring and the
-            tangential stick spring.
+        k_tooth: mesh tooth stiffness, N m/rad at the link; its compliance and
+            the plant file's ``end_float_compliance`` deflect the link
+            quasi-statically under the user's torque.
         t_current: time constant of the motors' current loop, s.
         link_counts, worm_counts: encoder counts per revolution (link, worm shaft).
         tau_u_range, tau_m_range: full scale (+-) of the 12-bit torque channels, N m.
@@ -29,8 +28,6 @@ class SimConfig:
 
     substeps: int = 20
     k_tooth: float = 1.0e5
-    zeta_n: float = 0.3
-    zeta_t: float = 0.3
     t_current: float = 1.0e-3
     link_counts: int = 20000
     worm_counts: int = 2000
@@ -61,7 +58,9 @@ class ControlExtras:
     Read from ``controller.<name>`` when present in the parameter file.
     """
 
-    deadband: float = 0.02  # N m of measured tau_u below which the joint holds
+    #: N m of measured tau_u below which the joint holds: 5 sigma of the channel's
+    #: noise, so that noise alone never unwinds a worm
+    deadband: float = 0.05
     velocity_source: str = "worm"  # "worm" (encoders / N) or "link"
     velocity_cutoff_hz: float = 40.0  # first-order low-pass on the backward difference
     accel_cutoff_hz: float = 10.0  # low-pass on the demand acceleration
@@ -69,8 +68,7 @@ class ControlExtras:
     #: link acceleration demand limit, rad/s^2; 0 = half of what the follower can
     #: carry, follower_torque / (J_follower N) (MODEL.md, "Follower torque")
     accel_limit: float = 0.0
-    #: slew rate of the follower and holding torques, N m/s (a step would hit
-    #: the mesh and lock an overshoot of preload in by stiction)
+    #: slew rate at which a worm's torque rises to the follower torque, N m/s
     follower_slew: float = 3.0
 
     @classmethod

@@ -1,25 +1,23 @@
-"""The compiled closed-loop kernel: 3-DOF plant, sensors and controller.
+"""The compiled closed-loop kernel: 3-DOF hybrid plant, sensors and controller.
 
 Everything that runs per sample lives here, compiled with numba: a pure numpy
 loop over 10^6 plant steps would run at about real time, far from the 200x the
-project needs (README, "Why numba"). The physics is written out in
-``docs/simulator.md``; the friction and mesh formulas are the ones of
+project needs (README, "Why numba"). The physics is derived in
+``docs/simulator.md``; the friction and mesh formulas are those of
 :mod:`calib.model.mechanics`, compiled from the same source.
 
-Plant (per worm w in {alpha, beta}, unwound mesh of MODEL.md):
-
-* mesh deflection ``p_a = r_t cos g (phi_a/N_a - theta)`` (m along the flank
-  normal), ``p_b = r_t cos g (theta - phi_b/N_b)``; the leading flank is in
-  contact for ``p > 0``, the trailing flank for ``p < -b_n`` with the backlash
-  ``b_n = backlash r_t cos g``; signed normal force ``N = k_n p + c_n pdot``;
-* sliding speed of the worm on the wheel along the flank
-  ``v = r_w phidot_w cos g + r_t thetadot sin g`` (= xdot/cos g in rigid
-  case I); friction is an elastic stick spring (Cundall-Strack) clipped at
-  ``mu(v cos g) |N|``: true sticking, no creep under a sub-threshold load;
-* EOM: ``J_theta thdd = tau_u - C_theta thd + r_t (N_a cos g + f_a sin g - N_b cos g + f_b sin g)``,
-  ``J_a phdd_a = tau_a - C_a phd_a + r_a (-N_a sin g + f_a cos g)``,
-  ``J_b phdd_b = tau_b - C_b phd_b + r_b (N_b sin g + f_b cos g)``;
-  semi-implicit Euler.
+Plant: wheel ``theta`` and worms ``phi_alpha``, ``phi_beta`` (3 DOF). Each mesh
+has a backlash gap ``b`` (rad at the link) and is, per worm, in one of three
+states: on its leading flank (case I side), on its trailing flank, or free in
+the gap. The wheel and the worms in contact move as one body (eq 7 generalised
+to the flanks in contact); a free worm and, with no contact, the wheel move on
+their own. Contact is lost when a flank's normal force (eq 1/3) would turn
+negative and regained, with a plastic impact, when a worm's flank reaches the
+wheel. At rest the contacted system sticks (self-locking, no creep) until the
+breakaway conditions hold: eq (7) with ``mu_s`` accelerates in the direction
+tried and every contact force stays positive (MODEL.md, "In a simulator").
+Mesh and bearing compliance deflect the link quasi-statically,
+``theta_link = theta + c tau_u`` with ``c = 1/k_tooth + end_float_compliance``.
 """
 
 from __future__ import annotations
@@ -48,17 +46,17 @@ VEL_WORM, VEL_LINK = 0.0, 1.0
 
 # --- simulation configuration vector layout ---------------------------------
 (
-    S_SUBSTEPS, S_K_TOOTH, S_ZETA_N, S_ZETA_T, S_T_CURRENT, S_RES_LINK, S_RES_WORM,
+    S_SUBSTEPS, S_K_TOOTH, S_T_CURRENT, S_RES_LINK, S_RES_WORM,
     S_TU_RANGE, S_TU_SIGMA, S_TM_RANGE, S_TM_SIGMA, S_SINGLE, S_OPEN_LOOP, S_ADC_BITS,
     S_TH0, S_QUANTIZE,
-) = range(16)  # fmt: skip
-N_SIM = 16
+) = range(14)  # fmt: skip
+N_SIM = 14
 
 # --- output columns (one row per control sample t_k) -----------------------
 (
     O_THETA, O_THETA_DOT, O_PHI_A, O_PHI_B, O_THETA_M, O_PHI_A_M, O_PHI_B_M, O_TAU_U_M,
     O_TAU_A_CMD, O_TAU_B_CMD, O_THETA_D, O_NA_MIN, O_NB_MIN, O_TAU_A, O_TAU_B, O_MODE,
-    O_TAU_U, O_NA, O_NB, O_PHI_A_DOT, O_PHI_B_DOT, O_SLIP_A, O_SLIP_B,
+    O_TAU_U, O_NA, O_NB, O_PHI_A_DOT, O_PHI_B_DOT, O_LOST_A, O_LOST_B,
 ) = range(23)  # fmt: skip
 N_OUT = 23
 
@@ -84,34 +82,221 @@ def _slew(current, target, step):
     return target
 
 
-@njit(cache=True)
-def _flank_force(pen, pen_dot, gap, kn, cn):
-    """Signed normal force of one mesh: + on the leading flank, - on the trailing one."""
-    if pen > 0.0:
-        f = kn * pen + cn * pen_dot
-        return f if f > 0.0 else 0.0
-    if pen < -gap:
-        f = kn * (pen + gap) + cn * pen_dot
-        return f if f < 0.0 else 0.0
-    return 0.0
+# --- plant state vector layout
+X_TH, X_THD, X_PA, X_PAD, X_PB, X_PBD, X_CA, X_CB = range(8)
 
 
 @njit(cache=True)
-def _friction(u, v, n_abs, mu_s, mu_d, eps, gamma, kt, ct, dt):
-    """Stick spring clipped at the Stribeck limit. Returns (force on worm along t, new u, slip)."""
-    if n_abs == 0.0:
-        return 0.0, 0.0, 0.0
-    lim = _mu(v * np.cos(gamma), mu_s, mu_d, eps, gamma) * n_abs
-    u_trial = u + v * dt
-    f = -kt * u_trial - ct * v
-    if abs(f) <= lim:
-        return f, u_trial, 0.0
-    f = lim if f > 0.0 else -lim
-    return f, -f / kt, 1.0
+def _coupled(P, tu, tma, tmb, thd, s, static, ca, cb):
+    """Eq (7) generalised to the flanks in contact.
+
+    Returns (J, C, RHS, Na, Nb-parameters) for direction ``s``: the total
+    inertia and damping, the right-hand side, and per worm the mesh factor.
+    """
+    g = P[GAMMA]
+    rt, ra, rb = P[R_TH], P[R_A], P[R_B]
+    v = abs(thd) * rt / np.tan(g)
+    mu_a = P[MU_S_A] if static else _mu(v, P[MU_S_A], P[MU_D_A], P[EPS], g)
+    mu_b = P[MU_S_B] if static else _mu(v, P[MU_S_B], P[MU_D_B], P[EPS], g)
+    # flank orientation: alpha lead pushes +theta, beta lead pushes -theta
+    da = _delta(mu_a, s, g, ca) if ca != 0.0 else 1.0
+    db = _delta(mu_b, s, g, -cb) if cb != 0.0 else 1.0
+    ja = P[J_A] if ca != 0.0 else 0.0
+    jb = P[J_B] if cb != 0.0 else 0.0
+    c_a = P[C_A] if ca != 0.0 else 0.0
+    c_b = P[C_B] if cb != 0.0 else 0.0
+    jt = _reflected(P[J_TH], ja, jb, rt, ra, rb, g, da, db)
+    ct = _reflected(P[C_TH], c_a, c_b, rt, ra, rb, g, da, db)
+    rhs = tu
+    if ca != 0.0:
+        rhs += tma * rt / (da * ra)
+    if cb != 0.0:
+        rhs += tmb * rt / (db * rb)
+    return jt, ct, rhs, mu_a, mu_b
 
 
 @njit(cache=True)
-def run_kernel(P, K, S, tau_u_fine, noise, cmd_open, out):  # noqa: C901 - one lean loop
+def _normal(P, tau, jw, cw, rw, mu, sigma, s, thd, acc):
+    """Normal force (N) on a flank of orientation ``sigma`` in rigid contact (eqs 1/3)."""
+    g = P[GAMMA]
+    k = P[R_TH] / np.tan(g)
+    xd = thd * k
+    xdd = acc * k
+    f = tau / rw - (jw / rw**2) * xdd - (cw / rw**2) * xd
+    return sigma * f / (np.sin(g) + sigma * mu * s * np.cos(g))
+
+
+@njit(cache=True)
+def _forces(P, tma, tmb, mu_a, mu_b, s, thd, acc, ca, cb):
+    na = 0.0
+    nb = 0.0
+    if ca != 0.0:
+        na = _normal(P, tma, P[J_A], P[C_A], P[R_A], mu_a, ca, s, thd, acc)
+    if cb != 0.0:
+        nb = _normal(P, tmb, P[J_B], P[C_B], P[R_B], mu_b, -cb, s, thd, acc)
+    return na, nb
+
+
+@njit(cache=True)
+def _breakaway(P, tu, tma, tmb, ca, cb):
+    """Static friction at rest (MODEL.md): the direction in which motion starts, if any.
+
+    For each direction s, eq (7) with mu_s must accelerate in s and every flank
+    in contact must keep a positive normal force; a flank that pushes along s
+    and would lose its force is left behind (it lifts), one that resists s
+    cannot, so the joint stays stuck. Returns (acceleration, contact states
+    after onset, Na, Nb); zero acceleration means stuck, with the static forces
+    in the direction of the load.
+    """
+    for s in (1.0, -1.0):
+        ta_set = ca
+        tb_set = cb
+        for _ in range(3):
+            if ta_set == 0.0 and tb_set == 0.0:
+                acc = tu / P[J_TH]
+                if acc * s > 0.0:
+                    return acc, 0.0, 0.0, 0.0, 0.0
+                break
+            jt, _, rhs, mu_a, mu_b = _coupled(P, tu, tma, tmb, 0.0, s, True, ta_set, tb_set)
+            acc = rhs / jt
+            if acc * s <= 0.0:
+                break
+            na, nb = _forces(P, tma, tmb, mu_a, mu_b, s, 0.0, acc, ta_set, tb_set)
+            bad_a = ta_set != 0.0 and na <= 0.0
+            bad_b = tb_set != 0.0 and nb <= 0.0
+            if not bad_a and not bad_b:
+                return acc, ta_set, tb_set, na, nb
+            # flank orientation: alpha's pushes +theta when leading, beta's -theta
+            if (bad_a and ta_set * s < 0.0) or (bad_b and -tb_set * s < 0.0):
+                break  # a resisting flank would have to pull: no motion this way
+            if bad_a:
+                ta_set = 0.0
+            if bad_b:
+                tb_set = 0.0
+    s = 1.0 if tu >= 0.0 else -1.0
+    jt, _ct, rhs, mu_a, mu_b = _coupled(P, tu, tma, tmb, 0.0, s, True, ca, cb)
+    na, nb = _forces(P, tma, tmb, mu_a, mu_b, s, 0.0, 0.0, ca, cb)
+    return 0.0, ca, cb, abs(na), abs(nb)
+
+
+@njit(cache=True)
+def _plant_step(st, frc, P, tu, tma, tmb, dt, n_a, n_b, gap, single):
+    """Advance the hybrid plant by ``dt``; ``frc`` receives the signed contact forces.
+
+    Contact forces are reported + on a leading flank, - on a trailing flank, 0 free.
+    """
+    ca = st[X_CA]
+    cb = st[X_CB]
+    thd = st[X_THD]
+    acc = 0.0
+    frc[0] = 0.0
+    frc[1] = 0.0
+    for _ in range(3):  # contact set may shrink; settle it
+        ca = st[X_CA]
+        cb = st[X_CB]
+        if ca == 0.0 and cb == 0.0:
+            acc = (tu - P[C_TH] * thd) / P[J_TH]
+            break
+        if thd == 0.0:
+            acc, ca_new, cb_new, na, nb = _breakaway(P, tu, tma, tmb, ca, cb)
+            if acc != 0.0:
+                # flanks that push along the motion and cannot keep up are left behind
+                if ca_new != ca:
+                    _detach(st, X_CA, gap)
+                if cb_new != cb:
+                    _detach(st, X_CB, gap)
+                if st[X_CA] != ca_new or st[X_CB] != cb_new:
+                    continue  # no gap: the other flank engages, settle again
+            frc[0] = ca_new * na
+            frc[1] = cb_new * nb
+            break
+        s = 1.0 if thd > 0.0 else -1.0
+        jt, ct, rhs, mu_a, mu_b = _coupled(P, tu, tma, tmb, thd, s, False, ca, cb)
+        acc = (rhs - ct * thd) / jt
+        na, nb = _forces(P, tma, tmb, mu_a, mu_b, s, thd, acc, ca, cb)
+        if (ca != 0.0 and na <= 0.0) or (cb != 0.0 and nb <= 0.0):
+            if ca != 0.0 and na <= 0.0:
+                _detach(st, X_CA, gap)
+            if cb != 0.0 and nb <= 0.0:
+                _detach(st, X_CB, gap)
+            continue
+        frc[0] = ca * na
+        frc[1] = cb * nb
+        break
+
+    # --- integrate (semi-implicit Euler); the joint sticks when speed crosses zero
+    ca = st[X_CA]
+    cb = st[X_CB]
+    new_thd = thd + acc * dt
+    if (ca != 0.0 or cb != 0.0) and thd != 0.0 and new_thd * thd < 0.0:
+        new_thd = 0.0
+    st[X_THD] = new_thd
+    st[X_TH] += new_thd * dt
+    th = st[X_TH]
+    # worms: in contact they ride on the wheel, free they move under their own torque
+    if ca != 0.0:
+        st[X_PAD] = n_a * new_thd
+        st[X_PA] = n_a * (th - (0.0 if ca > 0.0 else gap))
+    else:
+        st[X_PAD] += (tma - P[C_A] * st[X_PAD]) / P[J_A] * dt
+        st[X_PA] += st[X_PAD] * dt
+    if not single:
+        if cb != 0.0:
+            st[X_PBD] = n_b * new_thd
+            st[X_PB] = n_b * (th + (0.0 if cb > 0.0 else gap))
+        else:
+            st[X_PBD] += (tmb - P[C_B] * st[X_PBD]) / P[J_B] * dt
+            st[X_PB] += st[X_PBD] * dt
+    # --- a free worm whose flank reaches the wheel re-engages (plastic impact)
+    if ca == 0.0:
+        d = st[X_PA] / n_a - th  # 0 on the leading flank, -gap on the trailing one
+        if d >= 0.0 or d <= -gap:
+            _engage(st, P, X_CA, 1.0 if d >= 0.0 else -1.0, n_a, n_b, gap)
+    if not single and st[X_CB] == 0.0:
+        d = th - st[X_PB] / n_b
+        if d >= 0.0 or d <= -gap:
+            _engage(st, P, X_CB, 1.0 if d >= 0.0 else -1.0, n_a, n_b, gap)
+
+
+@njit(cache=True)
+def _detach(st, idx, gap):
+    """A flank lifts: with a gap the worm goes free, without one the other flank takes over."""
+    if gap > 0.0:
+        st[idx] = 0.0
+    else:
+        st[idx] = -st[idx]
+
+
+@njit(cache=True)
+def _engage(st, P, idx, flank, n_a, n_b, gap):
+    """Plastic impact of a free worm on the wheel (and the worms riding on it)."""
+    rt = P[R_TH]
+    i_wheel = P[J_TH]
+    if st[X_CA] != 0.0:
+        i_wheel += P[J_A] * n_a * n_a
+    if st[X_CB] != 0.0:
+        i_wheel += P[J_B] * n_b * n_b
+    if idx == X_CA:
+        i_w = P[J_A] * n_a * n_a
+        w = st[X_PAD] / n_a
+    else:
+        i_w = P[J_B] * n_b * n_b
+        w = st[X_PBD] / n_b
+    v = (i_wheel * st[X_THD] + i_w * w) / (i_wheel + i_w)
+    st[idx] = flank
+    st[X_THD] = v
+    th = st[X_TH]
+    if st[X_CA] != 0.0:
+        st[X_PAD] = n_a * v
+        st[X_PA] = n_a * (th - (0.0 if st[X_CA] > 0.0 else gap))
+    if st[X_CB] != 0.0:
+        st[X_PBD] = n_b * v
+        st[X_PB] = n_b * (th + (0.0 if st[X_CB] > 0.0 else gap))
+    _ = rt
+
+
+@njit(cache=True)
+def run_kernel(P, K, S, tau_u_fine, noise, cmd_open, out):
     """Simulate ``out.shape[0]`` control periods.
 
     Args:
@@ -133,20 +318,12 @@ def run_kernel(P, K, S, tau_u_fine, noise, cmd_open, out):  # noqa: C901 - one l
     quantize = S[S_QUANTIZE] > 0.5
 
     # --- true plant constants
-    g = P[GAMMA]
-    sg, cg, tg = np.sin(g), np.cos(g), np.tan(g)
+    tg = np.tan(P[GAMMA])
     rt, ra, rb = P[R_TH], P[R_A], P[R_B]
     n_a = rt / (ra * tg)
     n_b = rt / (rb * tg)
-    k_link = 1.0 / (1.0 / S[S_K_TOOTH] + P[C_EF])  # N m/rad at the link, per mesh
-    lever = rt * cg
-    kn = k_link / (lever * lever)  # N/m along the flank normal
-    m_n = P[J_TH] / (rt * rt)  # the wheel dominates the normal mode
-    m_t = P[J_A] / (ra * ra)  # the worm dominates the tangential mode
-    cn = 2.0 * S[S_ZETA_N] * np.sqrt(kn * m_n)
-    kt = kn
-    ct = 2.0 * S[S_ZETA_T] * np.sqrt(kt * m_t)
-    gap = P[BACKLASH] * lever
+    gap = P[BACKLASH]
+    c_mesh = 1.0 / S[S_K_TOOTH] + P[C_EF]  # rad/(N m) at the link
     a_cur = 1.0 - np.exp(-dt / S[S_T_CURRENT])
 
     # --- controller constants (estimates)
@@ -178,15 +355,15 @@ def run_kernel(P, K, S, tau_u_fine, noise, cmd_open, out):  # noqa: C901 - one l
     tm_lsb = 2.0 * tm_fs / levels
     dac_lsb = 2.0 * tlim / levels
 
-    # --- state
-    th = S[S_TH0]
-    thd = 0.0
-    pa = th * n_a
-    pb = th * n_b
-    pad = 0.0
-    pbd = 0.0
-    ua = 0.0
-    ub = 0.0
+    # --- state: mesh-side wheel angle, worms, contact states (+1 lead, -1 trail, 0 free)
+    st = np.zeros(8)
+    st[X_TH] = S[S_TH0]
+    st[X_PA] = st[X_TH] * n_a
+    st[X_PB] = st[X_TH] * n_b
+    st[X_CA] = 1.0
+    st[X_CB] = 0.0 if single else 1.0
+    frc = np.zeros(2)
+    th = st[X_TH]
     tma = 0.0
     tmb = 0.0
     theta_d = th
@@ -198,10 +375,15 @@ def run_kernel(P, K, S, tau_u_fine, noise, cmd_open, out):  # noqa: C901 - one l
     thd_d_prev = 0.0
     ta_cmd = 0.0
     tb_cmd = 0.0
+    s_mode = 0.0
 
     for k in range(n_ctrl):
         i0 = k * nsub
         tu_true = tau_u_fine[i0]
+        coupled = st[X_CA] != 0.0 or st[X_CB] != 0.0
+        th = st[X_TH] + (c_mesh * tu_true if coupled else 0.0)  # link angle, rad
+        pa = st[X_PA]
+        pb = st[X_PB]
         # ---------------- sensors at t_k
         if quantize:
             th_m = np.floor(th / res_l) * res_l
@@ -214,8 +396,10 @@ def run_kernel(P, K, S, tau_u_fine, noise, cmd_open, out):  # noqa: C901 - one l
             th_m, pa_m, pb_m, tu_m, ta_meas, tb_meas = th, pa, pb, tu_true, tma, tmb
 
         # ---------------- controller
-        if single:
-            s_mode = 1.0 if tu_m > dead else (-1.0 if tu_m < -dead else 0.0)
+        # leader by the sign of the user's torque, with hysteresis: a direction is
+        # entered above the deadband and kept until |tau_u| falls below half of it
+        if s_mode != 0.0 and s_mode * tu_m > 0.5 * dead:
+            pass
         else:
             s_mode = 1.0 if tu_m > dead else (-1.0 if tu_m < -dead else 0.0)
         thd_d = ku * tu_m
@@ -240,9 +424,9 @@ def run_kernel(P, K, S, tau_u_fine, noise, cmd_open, out):  # noqa: C901 - one l
         if open_loop:
             ta_cmd = cmd_open[k, 0]
             tb_cmd = cmd_open[k, 1]
-        elif s_mode == 0.0:
-            ta_cmd = _slew(ta_cmd, th_hold if not single else 0.0, slew)
-            tb_cmd = _slew(tb_cmd, -th_hold if not single else 0.0, slew)
+        elif s_mode == 0.0:  # hold: both flanks pressed lightly, no unwinding
+            ta_cmd = th_hold if not single else 0.0
+            tb_cmd = -th_hold if not single else 0.0
         else:
             if s_mode > 0.0:
                 kp, ki, kd = K[C0 + K_KP_B], K[C0 + K_KI_B], K[C0 + K_KD_B]
@@ -254,13 +438,14 @@ def run_kernel(P, K, S, tau_u_fine, noise, cmd_open, out):  # noqa: C901 - one l
                 ei_a += e * Ts
                 ei_a = min(max(ei_a, -ilim), ilim)
                 ei = ei_a
-            u = kd * ed + kp * e + ki * ei
-            # never demand more acceleration along the motion than the follower
-            # can carry; braking presses both flanks harder and is not limited
-            a_dem = u + thdd_d
+            # never demand a transient acceleration along the motion larger than
+            # the follower can carry; braking presses both flanks harder and is
+            # not limited, nor is the integral, which holds the model's bias
+            a_dem = kd * ed + kp * e + thdd_d
             clamped = s_mode * a_dem > amax
             if clamped:
                 a_dem = s_mode * amax
+            a_dem += ki * ei
             v_est = abs(v_hat) * ert / etg  # Delta-hat at the measured speed (eq 17)
             mu_a = _mu(v_est, E[MU_S_A], E[MU_D_A], E[EPS], eg)
             if single:
@@ -286,7 +471,7 @@ def run_kernel(P, K, S, tau_u_fine, noise, cmd_open, out):  # noqa: C901 - one l
                     ta = (era * da / ert) * (base - tb_meas * ert / (erb * db))
                     lead = ta
             # anti-windup: undo this step's integration when the leader saturates
-            if abs(lead) > tlim or clamped:
+            if abs(lead) > tlim:
                 if s_mode > 0.0:
                     ei_b -= e * Ts
                 else:
@@ -300,7 +485,7 @@ def run_kernel(P, K, S, tau_u_fine, noise, cmd_open, out):  # noqa: C901 - one l
         # ---------------- record the sample at t_k
         o = out[k]
         o[O_THETA] = th
-        o[O_THETA_DOT] = thd
+        o[O_THETA_DOT] = st[X_THD]
         o[O_PHI_A] = pa
         o[O_PHI_B] = pb
         o[O_THETA_M] = th_m
@@ -314,56 +499,27 @@ def run_kernel(P, K, S, tau_u_fine, noise, cmd_open, out):  # noqa: C901 - one l
         o[O_TAU_B] = tmb
         o[O_MODE] = s_mode
         o[O_TAU_U] = tu_true
-        o[O_PHI_A_DOT] = pad
-        o[O_PHI_B_DOT] = pbd
+        o[O_PHI_A_DOT] = st[X_PAD]
+        o[O_PHI_B_DOT] = st[X_PBD]
         na_min = 1e300
         nb_min = 1e300
-        slip_a = 0.0
-        slip_b = 0.0
-        na = 0.0
-        nb = 0.0
+        lost_a = 0.0
+        lost_b = 0.0
 
         # ---------------- plant, command held over [t_k, t_k + Ts)
         for j in range(nsub):
-            tu = tau_u_fine[i0 + j]
             tma += a_cur * (ta_cmd - tma)
             tmb += a_cur * (tb_cmd - tmb)
-            zd = rt * thd
-            # alpha mesh
-            pen = lever * (pa / n_a - th)
-            pen_dot = lever * (pad / n_a - thd)
-            na = _flank_force(pen, pen_dot, gap, kn, cn)
-            va = ra * pad * cg + zd * sg
-            fa, ua, sl = _friction(ua, va, abs(na), P[MU_S_A], P[MU_D_A], P[EPS], g, kt, ct, dt)
-            slip_a = max(slip_a, sl)
-            fz = na * cg + fa * sg
-            acc_a = (tma - P[C_A] * pad + ra * (-na * sg + fa * cg)) / P[J_A]
-            if single:
-                nb = 0.0
-                acc_b = 0.0
-            else:
-                pen = lever * (th - pb / n_b)
-                pen_dot = lever * (thd - pbd / n_b)
-                nb = _flank_force(pen, pen_dot, gap, kn, cn)
-                vb = rb * pbd * cg + zd * sg
-                fb, ub, sl = _friction(
-                    ub, vb, abs(nb), P[MU_S_B], P[MU_D_B], P[EPS], g, kt, ct, dt
-                )
-                slip_b = max(slip_b, sl)
-                fz += -nb * cg + fb * sg
-                acc_b = (tmb - P[C_B] * pbd + rb * (nb * sg + fb * cg)) / P[J_B]
-            acc_th = (tu - P[C_TH] * thd + rt * fz) / P[J_TH]
-            thd += acc_th * dt
-            pad += acc_a * dt
-            pbd += acc_b * dt
-            th += thd * dt
-            pa += pad * dt
-            pb += pbd * dt
-            na_min = min(na_min, na)
-            nb_min = min(nb_min, nb)
+            _plant_step(st, frc, P, tau_u_fine[i0 + j], tma, tmb, dt, n_a, n_b, gap, single)
+            na_min = min(na_min, frc[0])
+            nb_min = min(nb_min, frc[1])
+            if st[X_CA] != 1.0:
+                lost_a = 1.0
+            if st[X_CB] != 1.0:
+                lost_b = 1.0
         o[O_NA_MIN] = na_min
-        o[O_NB_MIN] = nb_min
-        o[O_NA] = na
-        o[O_NB] = nb
-        o[O_SLIP_A] = slip_a
-        o[O_SLIP_B] = slip_b
+        o[O_NB_MIN] = nb_min if not single else 0.0
+        o[O_NA] = frc[0]
+        o[O_NB] = frc[1]
+        o[O_LOST_A] = lost_a
+        o[O_LOST_B] = lost_b

@@ -52,9 +52,10 @@ def excitation(duration: float, seed: int = 0) -> Profile:
 
     def profile(tt: NDArray[np.float64]) -> NDArray[np.float64]:
         base = np.interp(tt, kt, kv)
-        ms = np.sum(
-            np.sin(2.0 * np.pi * freqs[:, None] * tt[None, :] + phases[:, None]), axis=0
-        ) / freqs.size
+        ms = (
+            np.sum(np.sin(2.0 * np.pi * freqs[:, None] * tt[None, :] + phases[:, None]), axis=0)
+            / freqs.size
+        )
         # the multisine rides only on plateaus above 1 N m, keeping the sign of the base
         amp = 0.3 * np.clip(np.abs(base) - 1.0, 0.0, None)
         return base + np.sign(base) * amp * ms

@@ -30,8 +30,8 @@ TRUTH_COLUMNS = {
     "F_Nb": kn.O_NB,
     "F_Na_min": kn.O_NA_MIN,
     "F_Nb_min": kn.O_NB_MIN,
-    "slip_alpha": kn.O_SLIP_A,
-    "slip_beta": kn.O_SLIP_B,
+    "lost_alpha": kn.O_LOST_A,  # 1 if alpha left its leading flank in the period
+    "lost_beta": kn.O_LOST_B,
     "mode": kn.O_MODE,
 }
 
@@ -68,14 +68,24 @@ def controller_vector(
     ctrl = np.zeros(kn.N_CTRL)
     ctrl[kn.K_RATE] = c.rate_hz
     ctrl[kn.K_KU] = c.K_u
-    ctrl[kn.K_KP_A : kn.K_KD_A + 1] = (c.alpha_unwinding.Kp, c.alpha_unwinding.Ki, c.alpha_unwinding.Kd)
-    ctrl[kn.K_KP_B : kn.K_KD_B + 1] = (c.beta_unwinding.Kp, c.beta_unwinding.Ki, c.beta_unwinding.Kd)
+    ctrl[kn.K_KP_A : kn.K_KD_A + 1] = (
+        c.alpha_unwinding.Kp,
+        c.alpha_unwinding.Ki,
+        c.alpha_unwinding.Kd,
+    )
+    ctrl[kn.K_KP_B : kn.K_KD_B + 1] = (
+        c.beta_unwinding.Kp,
+        c.beta_unwinding.Ki,
+        c.beta_unwinding.Kd,
+    )
     ctrl[kn.K_TF] = c.follower_torque
     ctrl[kn.K_TH] = c.hold_torque
     ctrl[kn.K_TLIM] = c.torque_limit
     ctrl[kn.K_DEAD] = extras.deadband
     if extras.velocity_source not in ("worm", "link"):
-        raise ValueError(f"velocity_source must be 'worm' or 'link', not {extras.velocity_source!r}")
+        raise ValueError(
+            f"velocity_source must be 'worm' or 'link', not {extras.velocity_source!r}"
+        )
     ctrl[kn.K_VEL_SRC] = kn.VEL_LINK if extras.velocity_source == "link" else kn.VEL_WORM
     ctrl[kn.K_VEL_FC] = extras.velocity_cutoff_hz
     ctrl[kn.K_ACC_FC] = extras.accel_cutoff_hz
@@ -90,8 +100,6 @@ def config_vector(cfg: SimConfig) -> NDArray[np.float64]:
     s = np.zeros(kn.N_SIM)
     s[kn.S_SUBSTEPS] = cfg.substeps
     s[kn.S_K_TOOTH] = cfg.k_tooth
-    s[kn.S_ZETA_N] = cfg.zeta_n
-    s[kn.S_ZETA_T] = cfg.zeta_t
     s[kn.S_T_CURRENT] = cfg.t_current
     s[kn.S_RES_LINK] = cfg.res_link
     s[kn.S_RES_WORM] = cfg.res_worm
@@ -137,7 +145,7 @@ def simulate(
     cfg = config or SimConfig()
     c = controller.controller
     extras = ControlExtras.from_extra(c.extra)
-    n = int(round(duration * c.rate_hz))
+    n = round(duration * c.rate_hz)
     t = np.arange(n) / c.rate_hz
     t_fine = np.arange(n * cfg.substeps) / (c.rate_hz * cfg.substeps)
     tau_u_fine = np.ascontiguousarray(profile(t_fine), dtype=np.float64)
