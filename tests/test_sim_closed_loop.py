@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from calib.model.params import ParameterFile, PlantParams
+from calib.model.params import PlantParams
 from calib.sim.config import SimConfig
 from calib.sim.profiles import eq21
 from calib.sim.simulate import simulate

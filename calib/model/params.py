@@ -292,7 +292,7 @@ def load_params(path: str | os.PathLike[str], node: str | None = DEFAULT_NODE) -
 
 def dump_params(pf: ParameterFile) -> str:
     """The YAML text of a parameter file (key order as in DATA.md)."""
-    return yaml.safe_dump(pf.to_yaml_dict(), sort_keys=False, default_flow_style=None)
+    return yaml.safe_dump(pf.to_yaml_dict(), sort_keys=False, default_flow_style=False)
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
@@ -304,6 +304,14 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     try:
+        # mkstemp makes the file 0600; keep the target's mode, or the umask's default
+        try:
+            mode = target.stat().st_mode & 0o777
+        except FileNotFoundError:
+            umask = os.umask(0)
+            os.umask(umask)
+            mode = 0o666 & ~umask
+        os.chmod(tmp, mode)
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
             fh.flush()

@@ -88,4 +88,6 @@ def from_spec(spec: str, duration: float, seed: int = 0) -> tuple[Profile, float
 
         raise LogError(f"{spec}: tau_u: missing channel (needed to replay the user's torque)")
     t = run.data["t"].to_numpy()
-    return replay(t, run.data["tau_u"].to_numpy()), float(t[-1] - t[0])
+    # n samples cover n sample periods (the last torque is held for one period)
+    span = float(t[-1] - t[0] + np.median(np.diff(t))) if t.size > 1 else 0.0
+    return replay(t, run.data["tau_u"].to_numpy()), span

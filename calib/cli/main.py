@@ -1,0 +1,15 @@
+"""The ``calib`` command line: thin typer layer over library functions."""
+
+from __future__ import annotations
+
+import typer
+
+from calib.cli.simulate import simulate_command
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__)
+app.command("simulate")(simulate_command)
+
+
+@app.callback()
+def _root() -> None:
+    """dualworm-calib: recalibration of a dual-worm joint's controller parameters."""
