@@ -90,3 +90,29 @@ def test_shipped_examples_are_current():
         assert run.truth() == worn.as_dict()
     nominal = read_run(logs / "nominal-eq21.csv")
     assert nominal.truth() == load_params(TABLE1).plant.as_dict()
+
+
+def test_output_folder_is_created_and_write_is_atomic(tmp_path, monkeypatch):
+    out = tmp_path / "new" / "dir" / "run.mcap"
+    assert runner.invoke(app, ["simulate", "--duration", "1", "--out", str(out)]).exit_code == 0
+    before = out.read_bytes()
+
+    import calib.io as cio
+
+    def broken(run, path, *a, **k):
+        Path(path).write_bytes(b"half a log")
+        raise RuntimeError("disk gone")
+
+    monkeypatch.setattr(cio, "write_mcap_json", broken)
+    res = runner.invoke(app, ["simulate", "--duration", "1", "--seed", "3", "--out", str(out)])
+    assert res.exit_code != 0
+    assert out.read_bytes() == before  # the previous log is intact
+    assert sorted(p.name for p in out.parent.iterdir()) == ["run.mcap"]  # no temp left
+
+
+def test_replay_of_a_log_without_tau_u_exits_2(tmp_path):
+    log = tmp_path / "no_tau.csv"
+    log.write_text("t,theta\n0.0,0.0\n0.01,0.0\n")
+    res = runner.invoke(app, ["simulate", "--profile", str(log), "--out", str(tmp_path / "o.csv")])
+    assert res.exit_code == 2
+    assert f"{log}: tau_u: missing channel" in res.output

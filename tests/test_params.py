@@ -4,7 +4,6 @@ every ParameterFileError case of calib.model.params."""
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -225,12 +224,13 @@ def _fail_fsync(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def _fail_half_write(monkeypatch: pytest.MonkeyPatch) -> None:
-    real_fdopen = os.fdopen
+    real_write_text = Path.write_text
 
-    def fdopen(fd: int, *args: Any, **kwargs: Any) -> _HalfWriter:
-        return _HalfWriter(real_fdopen(fd, *args, **kwargs))
+    def write_text(self: Path, text: str, *args: Any, **kwargs: Any) -> int:
+        real_write_text(self, text[: len(text) // 2], *args, **kwargs)
+        raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(params_mod.os, "fdopen", fdopen)
+    monkeypatch.setattr(Path, "write_text", write_text)
 
 
 @pytest.mark.parametrize(

@@ -71,4 +71,7 @@ def simulate_command(
     except (ParameterFileError, LogError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
+    except OSError as exc:
+        typer.echo(f"error: {exc.filename or out}: file: {exc.strerror}", err=True)
+        raise typer.Exit(2) from None
     typer.echo(f"wrote {out} ({duration:g} s); max tracking error {err:.3e} rad", err=True)

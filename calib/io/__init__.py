@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from calib.atomic import atomic_output
 from calib.io._files import require_file
 from calib.io._mcap_common import detect_layout
 from calib.io.csv_log import read_csv, write_csv
@@ -78,12 +79,16 @@ def write_run(run: Run, path: Path | str, format: str | None = None) -> None:
     if kind == "csv":
         if format not in (None, "csv"):
             raise LogError(path, "file", f"format {format!r} does not fit a CSV file name")
-        write_csv(run, path)
-        return
-    fmt = format or "json"
-    if fmt == "json":
-        write_mcap_json(run, path)
-    elif fmt == "ros2":
-        write_mcap_ros2(run, path)
+        writer = write_csv
+    elif (format or "json") == "json":
+        writer = write_mcap_json
+    elif format == "ros2":
+        writer = write_mcap_ros2
     else:
-        raise LogError(path, "file", f"unknown MCAP format {fmt!r} (expected json or ros2)")
+        raise LogError(path, "file", f"unknown MCAP format {format!r} (expected json or ros2)")
+    # written beside the target and renamed: a failed write never leaves half a log
+    with atomic_output(path) as tmp:
+        try:
+            writer(run, tmp)
+        except LogError as exc:
+            raise LogError(path, exc.channel, exc.reason) from None

@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 import yaml
+
+from calib.atomic import atomic_write_text
 
 DEFAULT_NODE = "dual_worm_joint"
 
@@ -293,33 +294,6 @@ def load_params(path: str | os.PathLike[str], node: str | None = DEFAULT_NODE) -
 def dump_params(pf: ParameterFile) -> str:
     """The YAML text of a parameter file (key order as in DATA.md)."""
     return yaml.safe_dump(pf.to_yaml_dict(), sort_keys=False, default_flow_style=False)
-
-
-def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
-    """Write ``text`` to ``path`` atomically: temp file in the same folder, fsync, rename.
-
-    A failure at any point leaves an existing file at ``path`` untouched.
-    """
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        # mkstemp makes the file 0600; keep the target's mode, or the umask's default
-        try:
-            mode = target.stat().st_mode & 0o777
-        except FileNotFoundError:
-            umask = os.umask(0)
-            os.umask(umask)
-            mode = 0o666 & ~umask
-        os.chmod(tmp, mode)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def save_params(pf: ParameterFile, path: str | os.PathLike[str]) -> None:

@@ -86,7 +86,7 @@ def from_spec(spec: str, duration: float, seed: int = 0) -> tuple[Profile, float
     if "tau_u" not in run.data:
         from calib.io.errors import LogError
 
-        raise LogError(f"{spec}: tau_u: missing channel (needed to replay the user's torque)")
+        raise LogError(spec, "tau_u", "missing channel (needed to replay the user's torque)")
     t = run.data["t"].to_numpy()
     # n samples cover n sample periods (the last torque is held for one period)
     span = float(t[-1] - t[0] + np.median(np.diff(t))) if t.size > 1 else 0.0
