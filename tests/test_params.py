@@ -187,28 +187,6 @@ def test_round_trip_shipped(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------- atomic save
 
 
-class _HalfWriter:
-    """A text file that writes half of what it is given, then fails (disk full)."""
-
-    def __init__(self, fh: Any) -> None:
-        self._fh = fh
-
-    def __enter__(self) -> _HalfWriter:
-        return self
-
-    def __exit__(self, *exc: object) -> bool:
-        self._fh.close()
-        return False
-
-    def write(self, text: str) -> int:
-        self._fh.write(text[: len(text) // 2])
-        self._fh.flush()
-        raise OSError(28, "No space left on device")
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._fh, name)
-
-
 def _fail_replace(monkeypatch: pytest.MonkeyPatch) -> None:
     def boom(*args: object, **kwargs: object) -> None:
         raise OSError("rename failed")

@@ -90,8 +90,8 @@ X_TH, X_THD, X_PA, X_PAD, X_PB, X_PBD, X_CA, X_CB = range(8)
 def _coupled(P, tu, tma, tmb, thd, s, static, ca, cb):
     """Eq (7) generalised to the flanks in contact.
 
-    Returns (J, C, RHS, Na, Nb-parameters) for direction ``s``: the total
-    inertia and damping, the right-hand side, and per worm the mesh factor.
+    Returns (J_T, C_T, RHS, mu_a, mu_b) for direction ``s`` at link speed
+    ``thd`` (``static``: mu_s); a worm not in contact (state 0) is left out.
     """
     g = P[GAMMA]
     rt, ra, rb = P[R_TH], P[R_A], P[R_B]
@@ -270,7 +270,6 @@ def _detach(st, idx, gap):
 @njit(cache=True)
 def _engage(st, P, idx, flank, n_a, n_b, gap):
     """Plastic impact of a free worm on the wheel (and the worms riding on it)."""
-    rt = P[R_TH]
     i_wheel = P[J_TH]
     if st[X_CA] != 0.0:
         i_wheel += P[J_A] * n_a * n_a
@@ -292,7 +291,6 @@ def _engage(st, P, idx, flank, n_a, n_b, gap):
     if st[X_CB] != 0.0:
         st[X_PBD] = n_b * v
         st[X_PB] = n_b * (th + (0.0 if st[X_CB] > 0.0 else gap))
-    _ = rt
 
 
 @njit(cache=True)
