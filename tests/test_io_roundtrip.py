@@ -291,14 +291,17 @@ def test_mcap_json_other_rates_are_interpolated(tmp_path: Path) -> None:
     path = tmp_path / "run.mcap"
     state = [(k * 1_000_000, _js(theta=float(k))) for k in range(10)]
     # torque at half-sample offsets, values 10*k: interpolating at the theta times gives
-    # 10*k - 5 inside, and holds the first value before its first sample.
+    # 10*k - 5 inside; the theta sample before the torque's first one is dropped
+    # (nothing is extrapolated).
     torque = [(k * 1_000_000 + 500_000, _js(tau_m_alpha=10.0 * k)) for k in range(10)]
     _json_mcap(path, {"/joint/state": state, "/joint/torque": torque})
     back = read_run(path)
     assert back.channels == ["t", "theta", "tau_m_alpha"]
-    expected = np.concatenate([[0.0], 10.0 * np.arange(1, 10) - 5.0])
+    expected = 10.0 * np.arange(1, 10) - 5.0
     np.testing.assert_allclose(back.data["tau_m_alpha"], expected, rtol=0, atol=1e-12)
-    assert "tau_m_alpha (/joint/torque)" in back.metadata["io.alignment"]
+    assert back.data["t"].iloc[0] == 1e-3
+    assert "1 theta samples" in back.ingest["trimmed"]
+    assert "tau_m_alpha (/joint/torque" in back.ingest["alignment"]
 
 
 # ---------------------------------------------------------------- LogError cases

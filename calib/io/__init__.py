@@ -12,13 +12,19 @@ All channels are SI (s, rad, N m, N, m); see DATA.md.
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
+import pandas as pd
+import yaml
+
 from calib.atomic import atomic_output
-from calib.io._files import require_file
+from calib.io._files import require_file, sha256_file
 from calib.io._mcap_common import detect_layout
+from calib.io.checks import canonical_order, check_data
 from calib.io.csv_log import read_csv, write_csv
 from calib.io.errors import LogError
+from calib.io.mapping import IDENTITY, Mapping, load_mapping
 from calib.io.mcap_json import read_mcap_json, write_mcap_json
 from calib.io.mcap_ros2 import read_mcap_ros2, write_mcap_ros2
 from calib.io.run import CHANNEL_UNITS, Run
@@ -26,8 +32,11 @@ from calib.io.run import CHANNEL_UNITS, Run
 __all__ = [
     "CHANNEL_UNITS",
     "LogError",
+    "Mapping",
     "Run",
+    "load_mapping",
     "log_kind",
+    "read_rosbag2",
     "read_run",
     "write_run",
 ]
@@ -46,20 +55,64 @@ def log_kind(path: Path) -> str:
     raise LogError(path, "file", "unknown extension (expected .csv, .csv.gz or .mcap)")
 
 
-def read_run(path: Path | str) -> Run:
-    """Read a log file into a :class:`Run` (SI units, ``t`` in s).
+def read_run(path: Path | str, mapping: Mapping | str | Path | None = None) -> Run:
+    """Read a log into a :class:`Run` (SI units, ``t`` in s).
+
+    Args:
+        path: ``.csv``, ``.csv.gz``, ``.mcap``, or a rosbag2 folder
+            (``metadata.yaml`` beside its ``.mcap`` files), read as one log.
+        mapping: a :class:`Mapping` or the path of a mapping file, for logs
+            that use other names or units.
 
     Raises:
         LogError: missing file, unknown extension, or any problem the format's
             reader finds (one line: ``"<path>: <channel or 'file'>: <reason>"``).
     """
     path = Path(path)
+    if not isinstance(mapping, Mapping):
+        mapping = load_mapping(mapping)
+    if path.is_dir():
+        return read_rosbag2(path, mapping)
     require_file(path)
     if log_kind(path) == "csv":
-        return read_csv(path)
+        return read_csv(path, mapping)
     if detect_layout(path) == "ros2":
-        return read_mcap_ros2(path)
-    return read_mcap_json(path)
+        return read_mcap_ros2(path, mapping)
+    return read_mcap_json(path, mapping)
+
+
+def read_rosbag2(folder: Path, mapping: Mapping = IDENTITY) -> Run:
+    """A rosbag2 folder as one log: its ``.mcap`` files in order, concatenated.
+
+    The order is ``metadata.yaml``'s ``relative_file_paths`` when present, else by
+    name. ``sha256`` covers the files' bytes in that order.
+    """
+    meta = folder / "metadata.yaml"
+    if not meta.is_file():
+        raise LogError(folder, "file", "a folder must be a rosbag2 bag (no metadata.yaml)")
+    try:
+        info = yaml.safe_load(meta.read_text(encoding="utf-8")) or {}
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise LogError(
+            meta, "file", f"unreadable rosbag2 metadata ({type(exc).__name__})"
+        ) from None
+    names = (info.get("rosbag2_bagfile_information") or {}).get("relative_file_paths") or []
+    files = [folder / n for n in names] or sorted(folder.glob("*.mcap"))
+    if not files:
+        raise LogError(folder, "file", "rosbag2 folder without .mcap files")
+    parts = [read_run(f, mapping) for f in files]
+    data = pd.concat([p.data for p in parts], ignore_index=True)
+    check_data(folder, canonical_order(data))
+    digest = hashlib.sha256()
+    for f in files:
+        digest.update(bytes.fromhex(sha256_file(f)))
+    metadata: dict[str, str] = {}
+    ingest: dict[str, str] = {"files": ", ".join(f.name for f in files)}
+    for p in parts:
+        metadata.update(p.metadata)
+        for k, v in p.ingest.items():
+            ingest.setdefault(k, v)
+    return Run(canonical_order(data), metadata, folder, digest.hexdigest(), ingest)
 
 
 def write_run(run: Run, path: Path | str, format: str | None = None) -> None:

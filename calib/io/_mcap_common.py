@@ -26,12 +26,17 @@ from mcap.writer import CompressionType
 from calib.io._files import require_file
 from calib.io.checks import check_finite, check_increasing
 from calib.io.errors import LogError
+from calib.io.mapping import IDENTITY, Mapping
 
 #: Name of the MCAP metadata record that holds ``Run.metadata``.
 METADATA_NAME = "calib"
 
-#: Metadata key the readers set when a channel had to be interpolated.
-ALIGNMENT_KEY = "io.alignment"
+#: ``Run.ingest`` key the readers set when a channel had to be interpolated.
+ALIGNMENT_KEY = "alignment"
+
+#: A gap longer than this many sample periods splits a run (DATA.md); a channel
+#: sparser than that cannot be interpolated onto theta's times.
+GAP_PERIODS = 10.0
 
 Compression = Literal["zstd", "lz4", "none"]
 
@@ -184,45 +189,86 @@ class Series:
         self.values.append(value)
 
 
+def rate_hz(t: np.ndarray) -> float:
+    """Sample rate (Hz) from the median interval of ``t`` (s); 0 for fewer than 2 samples."""
+    if t.size < 2:
+        return 0.0
+    return float(1.0 / np.median(np.diff(t)))
+
+
 def assemble(
     path: Path,
     base: Series,
     others: dict[str, Series],
-    metadata: dict[str, str],
+    ingest: dict[str, str],
+    mapping: Mapping = IDENTITY,
+    max_periods: float = GAP_PERIODS,
 ) -> pd.DataFrame:
-    """Put every channel on the time base of ``base`` (the theta topic).
+    """Put every channel on the time base of ``base`` (the theta topic), in SI.
 
-    A channel whose log times equal the base's is used as it is (this is the case
-    for files from our writers, so the round trip is exact). Any other channel is
-    linearly interpolated (``numpy.interp``) at the base times, holding its first
-    and last value outside its own time span; this is recorded in
-    ``metadata[ALIGNMENT_KEY]``.
+    A channel whose log times equal the base's is used as it is (files from our
+    writers: the round trip is exact). Any other channel is measured, so it is
+    linearly interpolated (``numpy.interp``) at the base times; the run is
+    trimmed to the span all channels cover (nothing is extrapolated). The rates
+    found go into ``ingest["rate.<channel>"]`` (Hz) and the method into
+    ``ingest[ALIGNMENT_KEY]`` (``Run.ingest``: what loading did).
 
     Raises:
-        LogError: NaN/inf values, or time not strictly increasing on any topic.
+        LogError: NaN/inf values, time not strictly increasing on any topic, a
+            channel too sparse to align (median interval above ``max_periods``
+            periods of the base), or no common time span.
     """
     base_ns = np.asarray(base.ns, dtype=np.int64)
     t = to_seconds(base_ns)
     check_increasing(path, base.topic, t)
     theta = np.asarray(base.values, dtype=np.float64)
     check_finite(path, "theta", theta, t)
-    columns: dict[str, np.ndarray] = {"t": t, "theta": theta}
+    base_rate = rate_hz(t)
+    ingest["rate.theta"] = f"{base_rate:.6g}"
+    columns: dict[str, np.ndarray] = {"t": t, "theta": mapping.to_si("theta", theta)}
     interpolated: list[str] = []
+    lo, hi = t[0], t[-1]
     for name, series in others.items():
         ns = np.asarray(series.ns, dtype=np.int64)
         values = np.asarray(series.values, dtype=np.float64)
         ts = to_seconds(ns)
         check_finite(path, name, values, ts)
-        if ns.shape == base_ns.shape and np.array_equal(ns, base_ns):
-            columns[name] = values
-            continue
         if values.size == 0:
             continue
+        if ns.shape == base_ns.shape and np.array_equal(ns, base_ns):
+            ingest[f"rate.{name}"] = f"{base_rate:.6g}"
+            columns[name] = mapping.to_si(name, values)
+            continue
         check_increasing(path, series.topic, ts)
-        columns[name] = np.interp(t, ts, values)
-        interpolated.append(f"{name} ({series.topic})")
+        rate = rate_hz(ts)
+        ingest[f"rate.{name}"] = f"{rate:.6g}"
+        if values.size < 2 or (base_rate > 0 and rate * max_periods < base_rate):
+            raise LogError(
+                path,
+                name,
+                f"too sparse to align: {values.size} samples at {rate:.3g} Hz on "
+                f"{series.topic}, theta at {base_rate:.3g} Hz (need at least 1/{max_periods:g} "
+                "of theta's rate)",
+            )
+        lo, hi = max(lo, ts[0]), min(hi, ts[-1])
+        columns[name] = (ts, mapping.to_si(name, values))  # interpolated below
+        interpolated.append(f"{name} ({series.topic}, {rate:.4g} Hz)")
     if interpolated:
-        metadata[ALIGNMENT_KEY] = f"linear interpolation onto {base.topic} times: " + ", ".join(
-            interpolated
+        keep = (t >= lo) & (t <= hi)
+        if keep.sum() < 2:
+            raise LogError(path, "t", "the channels have no common time span")
+        if not keep.all():
+            ingest["trimmed"] = (
+                f"{int((~keep).sum())} theta samples outside the span of all channels dropped"
+            )
+        tk = t[keep]
+        for name, col in list(columns.items()):
+            if isinstance(col, tuple):
+                columns[name] = np.interp(tk, col[0], col[1])
+            else:
+                columns[name] = col[keep]
+        ingest[ALIGNMENT_KEY] = (
+            f"linear interpolation onto {base.topic} times ({base_rate:.4g} Hz): "
+            + ", ".join(interpolated)
         )
     return pd.DataFrame(columns)

@@ -31,8 +31,10 @@ import numpy as np
 import pandas as pd
 
 from calib.io._files import require_file, sha256_file
+from calib.io._mcap_common import rate_hz
 from calib.io.checks import canonical_order, check_data
 from calib.io.errors import LogError
+from calib.io.mapping import IDENTITY, Mapping
 from calib.io.run import CHANNEL_UNITS, Run
 
 
@@ -123,11 +125,13 @@ def _numeric_column(path: Path, name: str, col: pd.Series) -> np.ndarray:
     raise LogError(path, name, f"non-numeric value {col.iloc[k]!r} in data row {k + 1}")
 
 
-def read_csv(path: Path) -> Run:
+def read_csv(path: Path, mapping: Mapping = IDENTITY) -> Run:
     """Read a CSV log written by :func:`write_csv` or any tool following DATA.md.
 
     Args:
         path: ``.csv`` or ``.csv.gz`` file.
+        mapping: column names and unit conversions for logs that use other
+            names (:mod:`calib.io.mapping`); default DATA.md's names in SI.
 
     Returns:
         Run with float64 channels in SI units (``t`` in s), the ``# key: value``
@@ -150,7 +154,15 @@ def read_csv(path: Path) -> Run:
                 if name in seen:
                     raise LogError(path, name, "duplicate column")
                 seen.add(name)
-            keep = [h for h in header if h in CHANNEL_UNITS]
+            # canonical channel -> the column that holds it (mapping or DATA.md name)
+            sources = {c: mapping.column(c) for c in CHANNEL_UNITS}
+            sources = {c: col for c, col in sources.items() if col in seen}
+            for c in mapping.channels:
+                if c not in sources and mapping.channels[c].column:
+                    raise LogError(
+                        path, c, f"mapped column {mapping.column(c)!r} not in the header"
+                    )
+            keep = sorted(set(sources.values()), key=header.index)
             table = pd.read_csv(
                 f,
                 header=None,
@@ -167,8 +179,12 @@ def read_csv(path: Path) -> Run:
     except pd.errors.EmptyDataError:
         table = pd.DataFrame(columns=keep)
     data = pd.DataFrame(
-        {name: _numeric_column(path, name, table[name]) for name in keep}, index=None
+        {c: mapping.to_si(c, _numeric_column(path, c, table[col])) for c, col in sources.items()},
+        index=None,
     )
     data = canonical_order(data)
     check_data(path, data)
-    return Run(data=data, metadata=metadata, source=path, sha256=digest)
+    rate = rate_hz(data["t"].to_numpy())
+    ingest = {f"rate.{c}": f"{rate:.6g}" for c in data.columns if c != "t"}
+    ingest["alignment"] = "one row per sample: all channels on the same time base"
+    return Run(data=data, metadata=metadata, source=path, sha256=digest, ingest=ingest)

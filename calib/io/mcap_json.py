@@ -48,6 +48,7 @@ from calib.io._mcap_common import (
 )
 from calib.io.checks import canonical_order, check_data
 from calib.io.errors import LogError
+from calib.io.mapping import IDENTITY, Mapping
 from calib.io.run import CHANNEL_UNITS, Run
 
 #: topic -> (schema name, channel keys in message order)
@@ -143,8 +144,8 @@ def _number(path: Path, key: str, value: object, topic: str, ns: int) -> float:
     return out
 
 
-def read_mcap_json(path: Path) -> Run:
-    """Read an MCAP file in the JSON layout.
+def read_mcap_json(path: Path, mapping: Mapping = IDENTITY) -> Run:
+    """Read an MCAP file in the JSON layout (``mapping``: other topics/keys/units).
 
     Returns:
         Run with float64 channels in SI units on the ``theta`` topic's time base
@@ -158,11 +159,15 @@ def read_mcap_json(path: Path) -> Run:
     path = Path(path)
     require_file(path)
     digest = sha256_file(path)
+    ingest: dict[str, str] = {}
     series: dict[str, Series] = {}
     with mcap_errors(path), path.open("rb") as f:
         reader = make_reader(f, validate_crcs=True)
         metadata = read_metadata(reader)
         loads = json.loads
+        # (topic, key) -> channel for mapped channels; unmapped ones by their own key
+        mapped = {(cm.topic, cm.field or c): c for c, cm in mapping.channels.items() if cm.topic}
+        by_key = {c for c in CHANNEL_UNITS if c != "t"} - {c for _, c in mapped.items()}
         for _schema, channel, message in reader.iter_messages(log_time_order=True):
             if channel.message_encoding != MessageEncoding.JSON:
                 continue
@@ -175,18 +180,19 @@ def read_mcap_json(path: Path) -> Run:
                 raise LogError(path, topic, "message is not a JSON object")
             ns = message.log_time
             for key, value in obj.items():
-                if key not in CHANNEL_UNITS or key == "t":
+                name = mapped.get((topic, key)) or (key if key in by_key else None)
+                if name is None:
                     continue
-                s = series.get(key)
+                s = series.get(name)
                 if s is None:
-                    s = series[key] = Series(topic)
+                    s = series[name] = Series(topic)
                 elif s.topic != topic:
-                    raise LogError(path, key, f"channel on two topics, {s.topic} and {topic}")
-                s.append(ns, _number(path, key, value, topic, ns))
+                    raise LogError(path, name, f"channel on two topics, {s.topic} and {topic}")
+                s.append(ns, _number(path, name, value, topic, ns))
     if "theta" not in series:
         have = ", ".join(series) or "none"
         raise LogError(path, "theta", f"missing channel (channels present: {have})")
     base = series.pop("theta")
-    data = canonical_order(assemble(path, base, series, metadata))
+    data = canonical_order(assemble(path, base, series, ingest, mapping))
     check_data(path, data)
-    return Run(data=data, metadata=metadata, source=path, sha256=digest)
+    return Run(data=data, metadata=metadata, source=path, sha256=digest, ingest=ingest)

@@ -58,6 +58,7 @@ from calib.io._mcap_common import (
 )
 from calib.io.checks import canonical_order, check_data
 from calib.io.errors import LogError
+from calib.io.mapping import IDENTITY, Mapping
 from calib.io.run import Run
 
 JOINT_STATES = "/joint_states"
@@ -269,63 +270,101 @@ def _at(values: Any, i: int) -> float:
     return float(values[i]) if i < len(values) else math.nan
 
 
+#: channel -> (topic, joint name or None, field path): DATA.md's ROS 2 layout
+DEFAULT_SOURCES: dict[str, tuple[str, str | None, str]] = {
+    "theta": (JOINT_STATES, JOINT_NAME, "position"),
+    "phi_alpha": (JOINT_STATES, "worm_alpha", "position"),
+    "tau_m_alpha": (JOINT_STATES, "worm_alpha", "effort"),
+    "phi_beta": (JOINT_STATES, "worm_beta", "position"),
+    "tau_m_beta": (JOINT_STATES, "worm_beta", "effort"),
+    "tau_u": (HANDLE_WRENCH, None, "wrench.torque.z"),
+    "theta_d": (JOINT_DEMAND, JOINT_NAME, "position"),
+}
+
+
+def sources(mapping: Mapping) -> dict[str, tuple[str, str | None, str]]:
+    """Where each channel is read from: DATA.md's defaults overridden by ``mapping``."""
+    out = dict(DEFAULT_SOURCES)
+    for channel, cm in mapping.channels.items():
+        topic, joint, field = out.get(channel, (None, None, channel))
+        if cm.topic or cm.joint or cm.field:
+            if cm.topic and cm.topic != topic:
+                joint = None  # another message type: the mapping says what to read
+            topic = cm.topic or topic
+            joint = cm.joint or joint
+            field = cm.field or field
+        if topic is None:
+            continue  # a CSV-only entry
+        out[channel] = (topic, joint, field)
+    return out
+
+
+def _getter(path: Path, topic: str, field: str):
+    parts = field.split(".")
+
+    def get(msg: Any) -> Any:
+        value = msg
+        for part in parts:
+            try:
+                value = getattr(value, part)
+            except AttributeError:
+                raise LogError(path, topic, f"message has no field {field!r}") from None
+        return value
+
+    return get
+
+
 class _Collector:
     """Accumulates decoded messages into per-channel :class:`Series`."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, where: dict[str, tuple[str, str | None, str]]) -> None:
         self.path = path
-        self.theta = Series(JOINT_STATES)
-        self.others: dict[str, Series] = {}
+        self.series = {c: Series(topic) for c, (topic, _j, _f) in where.items()}
+        # topic -> [(channel, joint, getter)]
+        self.by_topic: dict[str, list[tuple[str, str | None, Any]]] = {}
+        for c, (topic, joint, field) in where.items():
+            self.by_topic.setdefault(topic, []).append((c, joint, _getter(path, topic, field)))
 
-    def _series(self, channel: str, topic: str) -> Series:
-        s = self.others.get(channel)
-        if s is None:
-            s = self.others[channel] = Series(topic)
-        return s
-
-    def joint_states(self, msg: Any, ns: int) -> None:
-        names = list(msg.name)
-        if JOINT_NAME not in names:
-            raise LogError(
-                self.path,
-                "theta",
-                f"no joint named {JOINT_NAME!r} on {JOINT_STATES} at t={ns / 1e9!r} s",
-            )
-        self.theta.append(ns, _at(msg.position, names.index(JOINT_NAME)))
-        for worm, (pos_channel, eff_channel) in WORMS.items():
-            if worm in names:
-                i = names.index(worm)
-                pos, eff = _at(msg.position, i), _at(msg.effort, i)
-            elif pos_channel in self.others or eff_channel in self.others:
-                pos = eff = math.nan
+    def handle(self, topic: str, msg: Any, ns: int) -> None:
+        index: dict[str, int] | None = None
+        for channel, joint, get in self.by_topic[topic]:
+            if joint is None:
+                value = float(get(msg))
             else:
-                continue
-            self._series(pos_channel, JOINT_STATES).append(ns, pos)
-            self._series(eff_channel, JOINT_STATES).append(ns, eff)
+                if index is None:
+                    try:
+                        index = {n: i for i, n in enumerate(msg.name)}
+                    except AttributeError:
+                        raise LogError(
+                            self.path, topic, "joint given but the message has no name list"
+                        ) from None
+                i = index.get(joint)
+                if i is None and channel == "theta":
+                    raise LogError(
+                        self.path,
+                        "theta",
+                        f"no joint named {joint!r} on {topic} at t={ns / 1e9!r} s",
+                    )
+                value = math.nan if i is None else _at(get(msg), i)
+            self.series[channel].append(ns, value)
 
-    def wrench(self, msg: Any, ns: int) -> None:
-        self._series("tau_u", HANDLE_WRENCH).append(ns, float(msg.wrench.torque.z))
-
-    def demand(self, msg: Any, ns: int) -> None:
-        names = list(msg.name)
-        if JOINT_NAME in names:
-            value = _at(msg.position, names.index(JOINT_NAME))
-            self._series("theta_d", JOINT_DEMAND).append(ns, value)
-
-    def drop_absent(self) -> None:
-        """Remove worm channels that are NaN in every message (absent, see module doc)."""
-        for worm_channels in WORMS.values():
-            for name in worm_channels:
-                s = self.others.get(name)
-                if s is not None and all(math.isnan(v) for v in s.values):
-                    del self.others[name]
+    def finish(self) -> tuple[Series, dict[str, Series]]:
+        """theta and the other channels; a channel NaN in every message is absent."""
+        theta = self.series.pop("theta")
+        others = {
+            c: s for c, s in self.series.items() if s.values and not all(map(math.isnan, s.values))
+        }
+        return theta, others
 
 
-def read_mcap_ros2(path: Path) -> Run:
+def read_mcap_ros2(path: Path, mapping: Mapping = IDENTITY) -> Run:
     """Read an MCAP file in the ROS 2 layout (see module docstring).
 
+    ``mapping`` can point channels at other topics, joint names and fields
+    (dotted paths, e.g. ``wrench.torque.z``) and convert units.
+
     Returns:
-        Run with float64 channels in SI units on the ``/joint_states`` time base
+        Run with float64 channels in SI units on the theta topic's time base
         (``t = log_time / 1e9`` s), columns in canonical order, the ``calib``
         metadata record as ``metadata``, ``source`` = ``path``, ``sha256`` = hex
         digest of the file's bytes.
@@ -337,42 +376,39 @@ def read_mcap_ros2(path: Path) -> Run:
     path = Path(path)
     require_file(path)
     digest = sha256_file(path)
+    ingest: dict[str, str] = {}
     factory = DecoderFactory()
-    collect = _Collector(path)
-    handlers = {
-        JOINT_STATES: collect.joint_states,
-        HANDLE_WRENCH: collect.wrench,
-        JOINT_DEMAND: collect.demand,
-    }
+    collect = _Collector(path, sources(mapping))
     decoders: dict[int, Any] = {}
     with mcap_errors(path), path.open("rb") as f:
         reader = make_reader(f, validate_crcs=True)
         metadata = read_metadata(reader)
         for schema, channel, message in reader.iter_messages(
-            topics=list(TOPIC_TYPES), log_time_order=True
+            topics=list(collect.by_topic), log_time_order=True
         ):
             decode = decoders.get(channel.id)
             if decode is None:
-                expected = TOPIC_TYPES[channel.topic]
+                expected = TOPIC_TYPES.get(channel.topic)
                 if (
                     schema is None
                     or channel.message_encoding != MessageEncoding.CDR
                     or schema.encoding != SchemaEncoding.ROS2
-                    or schema.name not in expected
+                    or (expected is not None and schema.name not in expected)
                 ):
                     got = f"{schema.name} ({schema.encoding})" if schema else "no schema"
+                    want = expected[0] if expected else "a ROS 2 message"
                     raise LogError(
                         path,
                         channel.topic,
                         f"unknown schema {got}, encoding {channel.message_encoding}; "
-                        f"expected {expected[0]} (ros2msg, cdr)",
+                        f"expected {want} (ros2msg, cdr)",
                     )
                 decode = factory.decoder_for(channel.message_encoding, schema)
                 decoders[channel.id] = decode
-            handlers[channel.topic](decode(message.data), message.log_time)
-    if not collect.theta.ns:
-        raise LogError(path, "theta", f"missing channel (no messages on {JOINT_STATES})")
-    collect.drop_absent()
-    data = canonical_order(assemble(path, collect.theta, collect.others, metadata))
+            collect.handle(channel.topic, decode(message.data), message.log_time)
+    theta, others = collect.finish()
+    if not theta.ns:
+        raise LogError(path, "theta", f"missing channel (no messages on {theta.topic})")
+    data = canonical_order(assemble(path, theta, others, ingest, mapping))
     check_data(path, data)
-    return Run(data=data, metadata=metadata, source=path, sha256=digest)
+    return Run(data=data, metadata=metadata, source=path, sha256=digest, ingest=ingest)

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 #: Canonical channels and their SI units (DATA.md, "Canonical channels").
@@ -39,17 +40,38 @@ class Run:
             ``truth.<plant key>``.
         source: file the run was read from, if any.
         sha256: hex digest of that file's bytes, if any.
+        ingest: what loading did, for the user: sample rates found
+            (``rate.<channel>``, Hz), how channels were aligned, trimming.
     """
 
     data: pd.DataFrame
     metadata: dict[str, str] = field(default_factory=dict)
     source: Path | None = None
     sha256: str | None = None
+    ingest: dict[str, str] = field(default_factory=dict)
 
     @property
     def channels(self) -> list[str]:
         """Canonical channel names present, ``t`` first."""
         return [c for c in self.data.columns]
+
+    @property
+    def period(self) -> float:
+        """Median sample period, s."""
+        t = self.data["t"].to_numpy()
+        return float(np.median(np.diff(t))) if t.size > 1 else float("nan")
+
+    def segments(self, tolerance_periods: float = 10.0) -> list[slice]:
+        """Row slices between gaps in time longer than ``tolerance_periods`` periods.
+
+        DATA.md: a gap is not an error; derivatives and filters never span one.
+        """
+        t = self.data["t"].to_numpy()
+        if t.size < 2:
+            return [slice(0, t.size)]
+        cut = np.flatnonzero(np.diff(t) > tolerance_periods * self.period) + 1
+        edges = [0, *cut.tolist(), t.size]
+        return [slice(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
 
     def truth(self) -> dict[str, float]:
         """Plant parameters the run was simulated with (``truth.*`` metadata)."""
