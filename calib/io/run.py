@@ -6,6 +6,7 @@ names of DATA.md (``t``, ``theta``, ``tau_u``, ``tau_m_alpha``, ...), all SI.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -71,7 +72,7 @@ class Run:
             return [slice(0, t.size)]
         cut = np.flatnonzero(np.diff(t) > tolerance_periods * self.period) + 1
         edges = [0, *cut.tolist(), t.size]
-        return [slice(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+        return [slice(a, b) for a, b in itertools.pairwise(edges)]
 
     def truth(self) -> dict[str, float]:
         """Plant parameters the run was simulated with (``truth.*`` metadata)."""
