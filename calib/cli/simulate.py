@@ -27,13 +27,14 @@ def run_simulation(
     backlash: float | None = None,
     seed: int = 0,
     fmt: str | None = None,
+    mapping: Path | None = None,
 ) -> tuple[float, float]:
     """Simulate and write the log; returns (max tracking error in rad, duration in s)."""
     plant = load_params(plant_file, node=None).plant
     if backlash is not None:
         plant = plant.with_values(backlash=backlash)
     controller = load_params(controller_file, node=None)
-    prof, log_duration = from_spec(profile, duration, seed)
+    prof, log_duration = from_spec(profile, duration, seed, mapping)
     if log_duration is not None and duration <= 0:
         duration = log_duration
     cfg = SimConfig(single_worm=single_worm)
@@ -62,11 +63,14 @@ def simulate_command(
     format: Annotated[
         str | None, typer.Option("--format", help="MCAP layout: json or ros2")
     ] = None,
+    map: Annotated[
+        Path | None, typer.Option("--map", help="mapping file of a replayed log")
+    ] = None,
 ) -> None:
     """Run the closed-loop simulator and write a log (DATA.md) with the plant as truth."""
     try:
         err, duration = run_simulation(
-            plant, controller, profile, duration, out, single_worm, backlash, seed, format
+            plant, controller, profile, duration, out, single_worm, backlash, seed, format, map
         )
     except (ParameterFileError, LogError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)

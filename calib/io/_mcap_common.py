@@ -9,6 +9,7 @@ MCAP times are unsigned, so ``t`` must be >= 0 to be written.
 from __future__ import annotations
 
 import struct
+from array import array
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -172,16 +173,16 @@ def detect_layout(path: Path) -> Layout:
 class Series:
     """Samples of one channel as it arrives: ns log times and values, appended per message.
 
-    Lists of Python ints/floats, converted to arrays once at the end, keep memory
-    at a few tens of bytes per sample.
+    Typed arrays (``array('q')``, ``array('d')``) hold 16 bytes per sample, not
+    the ~60 of Python lists of boxed numbers: a 1-hour 600 Hz log stays lean.
     """
 
     __slots__ = ("ns", "topic", "values")
 
     def __init__(self, topic: str) -> None:
         self.topic = topic
-        self.ns: list[int] = []
-        self.values: list[float] = []
+        self.ns = array("q")
+        self.values = array("d")
 
     def append(self, ns: int, value: float) -> None:
         """Add one sample (``ns``: log time in ns; ``value``: SI units)."""
@@ -218,10 +219,10 @@ def assemble(
             channel too sparse to align (median interval above ``max_periods``
             periods of the base), or no common time span.
     """
-    base_ns = np.asarray(base.ns, dtype=np.int64)
+    base_ns = np.frombuffer(base.ns, dtype=np.int64)
     t = to_seconds(base_ns)
     check_increasing(path, base.topic, t)
-    theta = np.asarray(base.values, dtype=np.float64)
+    theta = np.frombuffer(base.values, dtype=np.float64)
     check_finite(path, "theta", theta, t)
     base_rate = rate_hz(t)
     ingest["rate.theta"] = f"{base_rate:.6g}"
@@ -229,8 +230,8 @@ def assemble(
     interpolated: list[str] = []
     lo, hi = t[0], t[-1]
     for name, series in others.items():
-        ns = np.asarray(series.ns, dtype=np.int64)
-        values = np.asarray(series.values, dtype=np.float64)
+        ns = np.frombuffer(series.ns, dtype=np.int64)
+        values = np.frombuffer(series.values, dtype=np.float64)
         ts = to_seconds(ns)
         check_finite(path, name, values, ts)
         if values.size == 0:

@@ -63,7 +63,7 @@ from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, InvalidMagic, McapError
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader, make_reader
-from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
+from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from mcap.summary import Summary
 
@@ -142,6 +142,7 @@ def _summary(path: Path, f: BinaryIO) -> tuple[SeekingReader, Summary] | None:
     if footer is None or footer.summary_start == 0:
         return None
     try:
+        f.seek(0)
         reader = make_reader(f, validate_crcs=True)
         summary = reader.get_summary()
     except _BAD_BYTES as exc:
@@ -215,7 +216,7 @@ def _stream(path: Path, f: BinaryIO, topics: list[str] | None) -> Iterator[Item]
     tell = f.tell
     end = len(MAGIC)  # end of the last complete record
     messages = 0
-    footer = False
+    data_end = False  # the data section is complete: what follows is only the summary
 
     def define(record: Schema | Channel) -> None:
         if type(record) is Schema:
@@ -248,11 +249,12 @@ def _stream(path: Path, f: BinaryIO, topics: list[str] | None) -> Iterator[Item]
         except StopIteration:
             return
         except (EndOfFile, struct.error) as exc:
-            # Out of bytes. At a record boundary (or in the trailing magic after a
-            # complete footer) the file simply ends there; else a record was cut.
+            # Out of bytes. At a record boundary, or anywhere after the DataEnd
+            # record (in the summary, footer or trailing magic: every message is
+            # there), the file simply ends; else a record was cut.
             if tell() < size:
                 raise _corrupt(path, f"record at byte {start}", exc) from exc
-            if start == size or footer:
+            if start == size or data_end:
                 return
             raise _cut(path, f, start, size, messages) from None
         except InvalidMagic as exc:  # the trailing magic after the footer
@@ -285,8 +287,8 @@ def _stream(path: Path, f: BinaryIO, topics: list[str] | None) -> Iterator[Item]
                     define(item)
         elif kind is Schema or kind is Channel:
             define(record)
-        elif kind is Footer:
-            footer = True
+        elif kind is DataEnd or kind is Footer:
+            data_end = True
 
 
 def read_metadata_tolerant(path: Path, f: BinaryIO, name: str | None = None) -> dict[str, str]:

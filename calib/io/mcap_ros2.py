@@ -352,7 +352,9 @@ class _Collector:
         """theta and the other channels; a channel NaN in every message is absent."""
         theta = self.series.pop("theta")
         others = {
-            c: s for c, s in self.series.items() if s.values and not all(map(math.isnan, s.values))
+            c: s
+            for c, s in self.series.items()
+            if s.values and not np.isnan(np.frombuffer(s.values, dtype=np.float64)).all()
         }
         return theta, others
 

@@ -69,8 +69,12 @@ def replay(t_log: NDArray[np.float64], tau_u_log: NDArray[np.float64]) -> Profil
     return lambda t: np.interp(t, t_log - t0, tau_u_log)
 
 
-def from_spec(spec: str, duration: float, seed: int = 0) -> tuple[Profile, float | None]:
+def from_spec(
+    spec: str, duration: float, seed: int = 0, mapping: str | Path | None = None
+) -> tuple[Profile, float | None]:
     """Parse a CLI profile: ``eq21``, ``excite``, ``const:VALUE`` or a log file path.
+
+    A log is read through ``mapping`` (a mapping file) if given.
 
     Returns the profile and, for a log, its duration (s).
     """
@@ -82,7 +86,7 @@ def from_spec(spec: str, duration: float, seed: int = 0) -> tuple[Profile, float
         return constant(float(spec.split(":", 1)[1])), None
     from calib.io import read_run  # a replay reads a log
 
-    run = read_run(Path(spec))
+    run = read_run(Path(spec), mapping)
     if "tau_u" not in run.data:
         from calib.io.errors import LogError
 
