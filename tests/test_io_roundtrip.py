@@ -519,7 +519,9 @@ def test_error_corrupt_mcap(tmp_path: Path, fmt: str, damage: str) -> None:
     path.write_bytes(bytes(raw))
     with pytest.raises(LogError) as err:
         read_run(path)
-    assert_log_error(err, path, "file", "corrupt or truncated MCAP")
+    what = {"truncate": "truncated MCAP: cut in the middle of a record",
+            "overwrite": "corrupt MCAP", "not-mcap": "not an MCAP file"}[damage]  # fmt: skip
+    assert_log_error(err, path, "file", what)
 
 
 def test_error_corrupt_csv_gz(tmp_path: Path) -> None:

@@ -18,9 +18,7 @@ from typing import Literal
 import numpy as np
 import pandas as pd
 from mcap.exceptions import McapError
-from mcap.reader import McapReader, make_reader
-from mcap.records import Channel, Schema
-from mcap.stream_reader import StreamReader
+from mcap.reader import McapReader
 from mcap.well_known import SchemaEncoding
 from mcap.writer import CompressionType
 
@@ -138,22 +136,13 @@ def detect_layout(path: Path) -> Layout:
         LogError: missing/corrupt file, both layouts present, or neither.
     """
     require_file(path)
-    encodings: set[tuple[str, str]] = set()
+    from calib.io._mcap_iter import read_channels_tolerant  # it imports this module
+
     with mcap_errors(path), path.open("rb") as f:
-        reader = make_reader(f)
-        summary = reader.get_summary()
-        if summary is not None and summary.channels:
-            for ch in summary.channels.values():
-                schema = summary.schemas.get(ch.schema_id)
-                encodings.add((ch.message_encoding, schema.encoding if schema else ""))
-        else:
-            f.seek(0)
-            schemas: dict[int, str] = {}
-            for record in StreamReader(f).records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record.encoding
-                elif isinstance(record, Channel):
-                    encodings.add((record.message_encoding, schemas.get(record.schema_id, "")))
+        encodings = {
+            (ch.message_encoding, schema.encoding if schema else "")
+            for schema, ch in read_channels_tolerant(path, f)
+        }
     is_json = any(m == "json" and s in (SchemaEncoding.JSONSchema, "") for m, s in encodings)
     is_ros2 = any(m == "cdr" and s == SchemaEncoding.ROS2 for m, s in encodings)
     if is_json and is_ros2:

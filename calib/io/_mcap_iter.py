@@ -3,59 +3,73 @@
 A recorder that crashes or loses power leaves an MCAP file without its summary
 section, footer and trailing magic. The issue asks that "a file cut off before
 its summary must still read what it has, or fail with a clear message if it is
-cut mid-record". :func:`iter_messages` does that; what happens in each case:
+cut mid-record". :func:`iter_messages` does that. What happens, case by case:
 
-Finished file with chunk indexes (any ``ros2 bag record -s mcap`` file, any file
-from :func:`calib.io.write_run`)
-    Read through the summary with ``make_reader(f, validate_crcs=True)``:
-    messages come in **log-time order** (ties in file order), each chunk's
-    uncompressed CRC is checked.
+Finished file with chunk indexes (a ``ros2 bag record -s mcap`` file, a file from
+:func:`calib.io.write_run`)
+    The chunks are located through the summary (``make_reader(f,
+    validate_crcs=True).get_summary()``); messages come in **log-time order**,
+    ties in file order, exactly as ``McapReader.iter_messages(topics,
+    log_time_order=True)`` gives them. When the chunks follow each other in
+    time (chunk ``k + 1`` starts no earlier than chunk ``k`` ends, the case for
+    any recorder), the chunks are read in file order and each one is parsed by
+    this module with ``struct`` (and sorted by log time only if its messages
+    are out of order), because the library's heap of Python objects costs about
+    8 us per message, 50 s on a 1-hour 600 Hz log; otherwise the library's own
+    ``iter_messages`` does the merge. Either way each chunk's uncompressed CRC is
+    checked and chunks without a wanted topic (per the chunk index) are skipped.
 
 Anything else -- a finished file without a summary section or without chunk
 indexes (for example unchunked), a file cut off at a record boundary
-    Read front to back with :class:`mcap.stream_reader.StreamReader` (which also
-    checks the data-section CRC of the ``DataEnd`` record when it is non-zero);
-    chunks are decompressed and CRC-checked one at a time with
-    :func:`mcap.stream_reader.breakup_chunk`. Messages come in **file order**
-    (writers write them in time order; a consumer that needs log-time order on
-    such a file has to sort, as ``make_reader`` itself would have done by
+    Read front to back with :class:`mcap.stream_reader.StreamReader`, which also
+    checks the data-section CRC of the ``DataEnd`` record when it is non-zero;
+    chunks are decompressed, CRC-checked and parsed one at a time as above.
+    Messages come in **file order** (recorders write in time order; a consumer
+    that needs log-time order here must sort, as ``make_reader`` would have by
     loading the whole file into a list). A file that ends exactly after a
-    complete record yields every message it holds and raises nothing.
-    (``make_reader`` cannot read such a file at all: it looks for the footer in
-    the last 37 bytes and fails on whatever bytes are there.)
+    complete record yields every message it holds and raises nothing, as does
+    one that ends anywhere after its ``DataEnd`` record (in the summary, footer
+    or trailing magic: every message is there). ``make_reader`` cannot read a
+    file without a footer at all: it takes the last 37 bytes for the footer and
+    fails on whatever is there.
 
 A file cut in the middle of a record
-    (including inside a chunk, whose messages are then lost: a chunk is
+    (including inside a chunk, whose messages are then all lost: a chunk is
     compressed as a whole) yields the messages before that record, then raises
-    :class:`~calib.io.errors.LogError`, for example::
+    :class:`~calib.io.errors.LogError` (one line), for example::
 
         run.mcap: file: truncated MCAP: cut in the middle of a record at byte 1048611
-        (CHUNK record of 512338 bytes, the file ends at byte 1311232);
-        21600 messages before it
-
-    (one line). A file that ends inside the trailing magic, after a complete
-    footer, counts as complete.
+        (CHUNK record of 512338 bytes, the file ends at byte 1311232); 21600 messages
+        before it
 
 Corrupt data
-    A chunk or data-section CRC mismatch, a chunk that does not decompress, a
-    record that does not parse, a message on a channel that was never defined:
-    :class:`~calib.io.errors.LogError` with the byte offset where known.
+    A chunk, data-section or summary CRC mismatch, a chunk that does not decompress, a
+    record that does not parse, a message on a channel never defined:
+    :class:`~calib.io.errors.LogError` naming the file and the byte offset.
 
 ``f`` must be seekable (a file opened ``"rb"``); the functions seek in it
-freely. They allocate nothing per message beyond what the mcap library yields
-(the ``(schema, channel, message)`` tuple and the :class:`mcap.records.Message`).
+freely. Per message they allocate only what the mcap library would yield (the
+``(schema, channel, message)`` tuple, the :class:`mcap.records.Message` and its
+``data`` bytes). Messages outside chunks in a file that also has chunk indexes
+are not read (as with ``make_reader``).
 
 :func:`read_metadata_tolerant` finds the metadata records the same way: through
 the summary's metadata index when there is one, otherwise by a scan of the
-record headers that seeks past everything that is not metadata (chunks are
-neither read into memory nor decompressed), stopping quietly at a truncation.
+record headers that seeks past everything that is not metadata (no chunk is
+read or decompressed), stopping quietly at a truncation.
+:func:`read_channels_tolerant` lists the channels (for choosing a layout): from
+the summary if it has them, else by a front-to-back read as above that builds no
+message.
 """
 
 from __future__ import annotations
 
 import io
+import itertools
 import struct
+import zlib
 from collections.abc import Iterator
+from operator import attrgetter
 from pathlib import Path
 from typing import BinaryIO
 
@@ -63,13 +77,22 @@ from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, InvalidMagic, McapError
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader, make_reader
-from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
-from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
+from mcap.records import (
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Message,
+    Metadata,
+    Schema,
+)
+from mcap.stream_reader import CRCValidationError, StreamReader
 from mcap.summary import Summary
 
 from calib.io.errors import LogError
 
-__all__ = ["MAGIC", "iter_messages", "read_metadata_tolerant"]
+__all__ = ["MAGIC", "iter_messages", "read_channels_tolerant", "read_metadata_tolerant"]
 
 #: The 8 bytes an MCAP file starts and ends with.
 MAGIC = b"\x89MCAP0\r\n"
@@ -79,11 +102,15 @@ MAGIC = b"\x89MCAP0\r\n"
 _TAIL = struct.Struct("<BQQQI8s")
 _FOOTER_LENGTH = 8 + 8 + 4
 _RECORD_HEAD = struct.Struct("<BQ")  # opcode, record length
+# Message record: opcode, length, channel_id, sequence, log_time, publish_time, then data
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+_MESSAGE_FIXED = _MESSAGE_HEAD.size - _RECORD_HEAD.size  # 22 bytes before the data
 
 # What the mcap library and its codecs raise on bytes that do not parse.
 _BAD_BYTES: tuple[type[BaseException], ...] = (
     McapError,
     struct.error,
+    zlib.error,
     ValueError,  # includes CRCValidationError and UnicodeDecodeError
     KeyError,
     IndexError,
@@ -96,7 +123,11 @@ try:
 
     _BAD_BYTES = (*_BAD_BYTES, zstandard.ZstdError)
 except ImportError:  # pragma: no cover - zstandard is a dependency
-    pass
+    zstandard = None
+try:
+    import lz4.frame as lz4_frame
+except ImportError:  # pragma: no cover - lz4 is a dependency
+    lz4_frame = None
 
 Item = tuple[Schema | None, Channel, Message]
 
@@ -141,6 +172,20 @@ def _summary(path: Path, f: BinaryIO) -> tuple[SeekingReader, Summary] | None:
     footer = _footer(f, size)
     if footer is None or footer.summary_start == 0:
         return None
+    if footer.summary_crc:
+        # the CRC covers the summary section and the footer up to its CRC field
+        tail = size - _TAIL.size
+        f.seek(footer.summary_start)
+        section = f.read(max(tail - footer.summary_start, 0))
+        f.seek(tail)
+        crc = zlib.crc32(f.read(_TAIL.size - 4 - len(MAGIC)), zlib.crc32(section))
+        if crc != footer.summary_crc:
+            raise LogError(
+                path,
+                "file",
+                f"corrupt MCAP: summary section at byte {footer.summary_start} fails its CRC "
+                f"check (expected {footer.summary_crc:#010x}, computed {crc:#010x})",
+            )
     try:
         f.seek(0)
         reader = make_reader(f, validate_crcs=True)
@@ -150,6 +195,148 @@ def _summary(path: Path, f: BinaryIO) -> tuple[SeekingReader, Summary] | None:
     if summary is None or not isinstance(reader, SeekingReader):
         return None
     return reader, summary
+
+
+class _Channels:
+    """Schemas and channels seen so far, and where each channel's messages go."""
+
+    def __init__(self, path: Path, topics: list[str] | None) -> None:
+        self.path = path
+        self.wanted = None if topics is None else frozenset(topics)
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, tuple[Schema | None, Channel]] = {}
+        # channel id -> (schema, channel) if its messages are wanted, else False
+        self.routes: dict[int, tuple[Schema | None, Channel] | bool] = {}
+
+    def define(self, record: Schema | Channel) -> None:
+        if isinstance(record, Schema):
+            self.schemas[record.id] = record
+            return
+        schema = None
+        if record.schema_id:
+            schema = self.schemas.get(record.schema_id)
+            if schema is None:
+                raise LogError(
+                    self.path,
+                    "file",
+                    f"corrupt MCAP: channel {record.topic!r} refers to schema id "
+                    f"{record.schema_id}, which is not defined before it",
+                )
+        self.channels[record.id] = (schema, record)
+        wanted = self.wanted is None or record.topic in self.wanted
+        self.routes[record.id] = (schema, record) if wanted else False
+
+    def unknown(self, channel_id: int, where: int) -> LogError:
+        return LogError(
+            self.path,
+            "file",
+            f"corrupt MCAP: a message in the record at byte {where} is on channel id "
+            f"{channel_id}, which is not defined before it",
+        )
+
+
+def _decompress(path: Path, chunk: Chunk, where: int) -> bytes:
+    """A chunk's records, decompressed and CRC-checked (as mcap.stream_reader does it)."""
+    compression = chunk.compression
+    try:
+        if compression == "zstd" and zstandard is not None:
+            data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+        elif compression == "lz4" and lz4_frame is not None:
+            data = lz4_frame.decompress(chunk.data)
+        elif compression == "":
+            data = chunk.data
+        else:
+            raise LogError(
+                path, "file", f"MCAP chunk at byte {where}: unsupported compression {compression!r}"
+            )
+    except _BAD_BYTES as exc:
+        raise _corrupt(path, f"chunk at byte {where} does not decompress", exc) from exc
+    if len(data) != chunk.uncompressed_size:
+        raise LogError(
+            path,
+            "file",
+            f"corrupt MCAP: chunk at byte {where} holds {len(data)} bytes, "
+            f"its header says {chunk.uncompressed_size}",
+        )
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise LogError(
+            path,
+            "file",
+            f"corrupt MCAP: chunk at byte {where} fails its CRC check "
+            f"(expected {chunk.uncompressed_crc:#010x}, computed {zlib.crc32(data):#010x})",
+        )
+    return data
+
+
+def _chunk_items(
+    path: Path, buf: bytes, where: int, channels: _Channels, sort: bool
+) -> tuple[list[Item], int]:
+    """The wanted messages of one decompressed chunk, and the count of all its messages.
+
+    In file order, or (``sort``) in log-time order, ties in file order.
+    """
+    items: list[Item] = []
+    append = items.append
+    routes = channels.routes
+    unpack_message = _MESSAGE_HEAD.unpack_from
+    end = len(buf)
+    pos = 0
+    last = -1
+    ordered = True
+    count = 0
+    try:
+        while pos < end:
+            if buf[pos] == Opcode.MESSAGE:
+                _, length, channel_id, sequence, log_time, publish_time = unpack_message(buf, pos)
+                stop = pos + _RECORD_HEAD.size + length
+                if length < _MESSAGE_FIXED or stop > end:
+                    raise ValueError(f"message record of length {length} at chunk offset {pos}")
+                count += 1
+                route = routes.get(channel_id)
+                if route:
+                    append(
+                        (
+                            route[0],  # type: ignore[index]
+                            route[1],  # type: ignore[index]
+                            Message(
+                                channel_id=channel_id,
+                                log_time=log_time,
+                                data=buf[pos + _MESSAGE_HEAD.size : stop],
+                                publish_time=publish_time,
+                                sequence=sequence,
+                            ),
+                        )
+                    )
+                    if log_time < last:
+                        ordered = False
+                    last = log_time
+                elif route is None:
+                    raise channels.unknown(channel_id, where)
+                pos = stop
+                continue
+            opcode, length = _RECORD_HEAD.unpack_from(buf, pos)
+            body = pos + _RECORD_HEAD.size
+            pos = body + length
+            if pos > end:
+                raise ValueError(f"record of length {length} at chunk offset {body - 9}")
+            if opcode == Opcode.SCHEMA or opcode == Opcode.CHANNEL:
+                stream = ReadDataStream(io.BytesIO(buf[body:pos]))
+                channels.define((Schema if opcode == Opcode.SCHEMA else Channel).read(stream))
+    except LogError:
+        raise
+    except _BAD_BYTES as exc:
+        raise _corrupt(path, f"chunk at byte {where}", exc) from exc
+    if sort and not ordered:
+        items.sort(key=lambda item: item[2].log_time)  # stable: ties stay in file order
+    return items, count
+
+
+def _in_time_order(indexes: list[ChunkIndex]) -> bool:
+    """True if, in file order, each chunk starts no earlier than the previous one ends."""
+    for prev, nxt in itertools.pairwise(indexes):
+        if nxt.message_start_time < prev.message_end_time:
+            return False
+    return True
 
 
 def iter_messages(path: Path, f: BinaryIO, topics: list[str] | None = None) -> Iterator[Item]:
@@ -172,14 +359,41 @@ def iter_messages(path: Path, f: BinaryIO, topics: list[str] | None = None) -> I
     """
     path = Path(path)
     found = _summary(path, f)
-    if found is not None and found[1].chunk_indexes:
-        reader, _ = found
+    if found is None or not found[1].chunk_indexes:
+        yield from _stream(path, f, _Channels(path, topics))
+        return
+    reader, summary = found
+    indexes = sorted(summary.chunk_indexes, key=attrgetter("chunk_start_offset"))
+    if not _in_time_order(indexes):
         try:
             yield from reader.iter_messages(topics=topics, log_time_order=True)
         except _BAD_BYTES as exc:
             raise _corrupt(path, "indexed chunk", exc) from exc
         return
-    yield from _stream(path, f, topics)
+    channels = _Channels(path, topics)
+    for schema in summary.schemas.values():
+        channels.define(schema)
+    for channel in summary.channels.values():
+        channels.define(channel)
+    for index in indexes:
+        if channels.wanted is not None and index.message_index_offsets:
+            # skip a chunk whose message indexes name only unwanted (known) channels
+            inside = [summary.channels.get(i) for i in index.message_index_offsets]
+            if all(ch is not None and ch.topic not in channels.wanted for ch in inside):
+                continue
+        where = index.chunk_start_offset
+        try:
+            f.seek(where)
+            opcode, _length = _RECORD_HEAD.unpack(f.read(_RECORD_HEAD.size))
+            if opcode != Opcode.CHUNK:
+                raise ValueError(f"opcode {opcode:#04x} where the chunk index points")
+            chunk = Chunk.read(ReadDataStream(f))
+            if len(chunk.data) != index.compressed_size:
+                raise ValueError(f"{len(chunk.data)} of {index.compressed_size} chunk bytes")
+        except _BAD_BYTES as exc:
+            raise _corrupt(path, f"indexed chunk at byte {where}", exc) from exc
+        items, _ = _chunk_items(path, _decompress(path, chunk, where), where, channels, True)
+        yield from items
 
 
 def _cut(path: Path, f: BinaryIO, start: int, size: int, messages: int) -> LogError:
@@ -191,7 +405,7 @@ def _cut(path: Path, f: BinaryIO, start: int, size: int, messages: int) -> LogEr
         try:
             kind = Opcode(opcode).name
         except ValueError:
-            kind = f"opcode 0x{opcode:02x}"
+            kind = f"opcode {opcode:#04x}"
         what = f"{kind} record of {_RECORD_HEAD.size + length} bytes"
     else:
         what = f"only {len(head)} bytes of its 9-byte record header"
@@ -203,45 +417,17 @@ def _cut(path: Path, f: BinaryIO, start: int, size: int, messages: int) -> LogEr
     )
 
 
-def _stream(path: Path, f: BinaryIO, topics: list[str] | None) -> Iterator[Item]:
+def _stream(path: Path, f: BinaryIO, channels: _Channels) -> Iterator[Item]:
     """Front-to-back read, tolerant of a file cut at a record boundary."""
     size = _size(f)
     _check_magic(path, f, size)
     f.seek(0)
-    wanted = None if topics is None else frozenset(topics)
-    schemas: dict[int, Schema] = {}
-    # channel id -> (schema, channel) if its messages are wanted, else False
-    routes: dict[int, tuple[Schema | None, Channel] | bool] = {}
+    routes = channels.routes
     records = StreamReader(f, validate_crcs=True, emit_chunks=True).records
     tell = f.tell
     end = len(MAGIC)  # end of the last complete record
     messages = 0
     data_end = False  # the data section is complete: what follows is only the summary
-
-    def define(record: Schema | Channel) -> None:
-        if type(record) is Schema:
-            schemas[record.id] = record
-            return
-        schema = None
-        if record.schema_id:
-            schema = schemas.get(record.schema_id)
-            if schema is None:
-                raise LogError(
-                    path,
-                    "file",
-                    f"corrupt MCAP: channel {record.topic!r} refers to schema id "
-                    f"{record.schema_id}, which is not defined before it",
-                )
-        routes[record.id] = (schema, record) if wanted is None or record.topic in wanted else False
-
-    def unknown(message: Message, where: int) -> LogError:
-        return LogError(
-            path,
-            "file",
-            f"corrupt MCAP: message in the record at byte {where} is on channel id "
-            f"{message.channel_id}, which is not defined before it",
-        )
-
     while True:
         start = end
         try:
@@ -250,8 +436,7 @@ def _stream(path: Path, f: BinaryIO, topics: list[str] | None) -> Iterator[Item]
             return
         except (EndOfFile, struct.error) as exc:
             # Out of bytes. At a record boundary, or anywhere after the DataEnd
-            # record (in the summary, footer or trailing magic: every message is
-            # there), the file simply ends; else a record was cut.
+            # record, the file simply ends; else a record was cut.
             if tell() < size:
                 raise _corrupt(path, f"record at byte {start}", exc) from exc
             if start == size or data_end:
@@ -269,24 +454,14 @@ def _stream(path: Path, f: BinaryIO, topics: list[str] | None) -> Iterator[Item]
             if route:
                 yield route[0], route[1], record  # type: ignore[index]
             elif route is None:
-                raise unknown(record, start)
+                raise channels.unknown(record.channel_id, start)
         elif kind is Chunk:
-            try:
-                inner = breakup_chunk(record, validate_crc=True)
-            except _BAD_BYTES as exc:
-                raise _corrupt(path, f"chunk at byte {start}", exc) from exc
-            for item in inner:
-                if type(item) is Message:
-                    messages += 1
-                    route = routes.get(item.channel_id)
-                    if route:
-                        yield route[0], route[1], item  # type: ignore[index]
-                    elif route is None:
-                        raise unknown(item, start)
-                elif type(item) is Schema or type(item) is Channel:
-                    define(item)
+            buf = _decompress(path, record, start)
+            items, count = _chunk_items(path, buf, start, channels, False)
+            messages += count
+            yield from items
         elif kind is Schema or kind is Channel:
-            define(record)
+            channels.define(record)
         elif kind is DataEnd or kind is Footer:
             data_end = True
 
@@ -313,9 +488,8 @@ def read_metadata_tolerant(path: Path, f: BinaryIO, name: str | None = None) -> 
     if found is not None:
         reader, summary = found
         stats = summary.statistics
-        indexed = len(summary.metadata_indexes)
         # Trust the index if it is there, or if the statistics say there is nothing.
-        if indexed or (stats is not None and stats.metadata_count == 0):
+        if summary.metadata_indexes or (stats is not None and stats.metadata_count == 0):
             try:
                 for record in reader.iter_metadata():
                     if name is None or record.name == name:
@@ -328,9 +502,9 @@ def read_metadata_tolerant(path: Path, f: BinaryIO, name: str | None = None) -> 
     f.seek(pos)
     while pos + _RECORD_HEAD.size <= size:
         opcode, length = _RECORD_HEAD.unpack(f.read(_RECORD_HEAD.size))
-        body_start = pos + _RECORD_HEAD.size
-        pos = body_start + length
-        if pos > size or opcode == Opcode.FOOTER:
+        body = pos + _RECORD_HEAD.size
+        pos = body + length
+        if pos > size or opcode == Opcode.FOOTER or opcode == Opcode.DATA_END:
             break
         if opcode != Opcode.METADATA:
             f.seek(pos)
@@ -338,7 +512,29 @@ def read_metadata_tolerant(path: Path, f: BinaryIO, name: str | None = None) -> 
         try:
             record = Metadata.read(ReadDataStream(io.BytesIO(f.read(length))))
         except _BAD_BYTES as exc:
-            raise _corrupt(path, f"metadata record at byte {body_start - 9}", exc) from exc
+            raise _corrupt(path, f"metadata record at byte {body - 9}", exc) from exc
         if name is None or record.name == name:
             out.update(record.metadata)
     return out
+
+
+def read_channels_tolerant(path: Path, f: BinaryIO) -> list[tuple[Schema | None, Channel]]:
+    """Every channel of ``f`` with its schema (None if it has none), finished or cut off.
+
+    From the summary when it lists the channels; otherwise by reading the file
+    front to back (chunks are decompressed, their messages skipped without being
+    built), which is what a layout check on a file without a summary needs.
+
+    Raises:
+        LogError: as :func:`iter_messages` (bad magic, a cut in the middle of a
+            record, a CRC mismatch, a record that does not parse).
+    """
+    path = Path(path)
+    found = _summary(path, f)
+    if found is not None and found[1].channels:
+        summary = found[1]
+        return [(summary.schemas.get(ch.schema_id), ch) for ch in summary.channels.values()]
+    channels = _Channels(path, [])  # no topic wanted: no message is built
+    for _ in _stream(path, f, channels):
+        pass
+    return list(channels.channels.values())

@@ -30,7 +30,6 @@ import math
 from pathlib import Path
 
 import numpy as np
-from mcap.reader import make_reader
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import Writer
 
@@ -42,10 +41,10 @@ from calib.io._mcap_common import (
     assemble,
     compression_type,
     mcap_errors,
-    read_metadata,
     string_map,
     to_ns,
 )
+from calib.io._mcap_iter import iter_messages, read_metadata_tolerant
 from calib.io.checks import canonical_order, check_data
 from calib.io.errors import LogError
 from calib.io.mapping import IDENTITY, Mapping
@@ -162,13 +161,12 @@ def read_mcap_json(path: Path, mapping: Mapping = IDENTITY) -> Run:
     ingest: dict[str, str] = {}
     series: dict[str, Series] = {}
     with mcap_errors(path), path.open("rb") as f:
-        reader = make_reader(f, validate_crcs=True)
-        metadata = read_metadata(reader)
+        metadata = read_metadata_tolerant(path, f, METADATA_NAME)
         loads = json.loads
         # (topic, key) -> channel for mapped channels; unmapped ones by their own key
         mapped = {(cm.topic, cm.field or c): c for c, cm in mapping.channels.items() if cm.topic}
         by_key = {c for c in CHANNEL_UNITS if c != "t"} - {c for _, c in mapped.items()}
-        for _schema, channel, message in reader.iter_messages(log_time_order=True):
+        for _schema, channel, message in iter_messages(path, f):
             if channel.message_encoding != MessageEncoding.JSON:
                 continue
             topic = channel.topic

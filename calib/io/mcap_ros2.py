@@ -39,7 +39,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.reader import make_reader
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap_ros2.decoder import DecoderFactory
 from mcap_ros2.writer import Writer
@@ -52,10 +51,10 @@ from calib.io._mcap_common import (
     assemble,
     compression_type,
     mcap_errors,
-    read_metadata,
     string_map,
     to_ns,
 )
+from calib.io._mcap_iter import iter_messages, read_metadata_tolerant
 from calib.io.checks import canonical_order, check_data
 from calib.io.errors import LogError
 from calib.io.mapping import IDENTITY, Mapping
@@ -383,11 +382,8 @@ def read_mcap_ros2(path: Path, mapping: Mapping = IDENTITY) -> Run:
     collect = _Collector(path, sources(mapping))
     decoders: dict[int, Any] = {}
     with mcap_errors(path), path.open("rb") as f:
-        reader = make_reader(f, validate_crcs=True)
-        metadata = read_metadata(reader)
-        for schema, channel, message in reader.iter_messages(
-            topics=list(collect.by_topic), log_time_order=True
-        ):
+        metadata = read_metadata_tolerant(path, f, METADATA_NAME)
+        for schema, channel, message in iter_messages(path, f, list(collect.by_topic)):
             decode = decoders.get(channel.id)
             if decode is None:
                 expected = TOPIC_TYPES.get(channel.topic)

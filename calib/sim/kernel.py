@@ -57,8 +57,9 @@ N_SIM = 14
     O_THETA, O_THETA_DOT, O_PHI_A, O_PHI_B, O_THETA_M, O_PHI_A_M, O_PHI_B_M, O_TAU_U_M,
     O_TAU_A_CMD, O_TAU_B_CMD, O_THETA_D, O_NA_MIN, O_NB_MIN, O_TAU_A, O_TAU_B, O_MODE,
     O_TAU_U, O_NA, O_NB, O_PHI_A_DOT, O_PHI_B_DOT, O_LOST_A, O_LOST_B,
-) = range(23)  # fmt: skip
-N_OUT = 23
+    O_TAU_A_LOG, O_TAU_B_LOG,
+) = range(25)  # fmt: skip
+N_OUT = 25
 
 
 @njit(cache=True)
@@ -302,7 +303,8 @@ def run_kernel(P, K, S, tau_u_fine, noise, cmd_open, out):
         K: controller: estimates (first N_PLANT, same order) then N_CTRL settings.
         S: simulation configuration (N_SIM floats).
         tau_u_fine: user torque at every plant step, N m (n_ctrl * substeps).
-        noise: standard-normal draws, shape (n_ctrl, 3): tau_u, tau_m_alpha, tau_m_beta.
+        noise: standard-normal draws, shape (n_ctrl, 5): tau_u, the two motor-torque
+            readings the controller uses, the two logged motor torques.
         cmd_open: motor torques (n_ctrl, 2) used when S[S_OPEN_LOOP] is set.
         out: (n_ctrl, N_OUT) output, filled in place.
     """
@@ -505,9 +507,13 @@ def run_kernel(P, K, S, tau_u_fine, noise, cmd_open, out):
         lost_b = 0.0
 
         # ---------------- plant, command held over [t_k, t_k + Ts)
+        sum_a = 0.0
+        sum_b = 0.0
         for j in range(nsub):
             tma += a_cur * (ta_cmd - tma)
             tmb += a_cur * (tb_cmd - tmb)
+            sum_a += tma
+            sum_b += tmb
             _plant_step(st, frc, P, tau_u_fine[i0 + j], tma, tmb, dt, n_a, n_b, gap, single)
             na_min = min(na_min, frc[0])
             nb_min = min(nb_min, frc[1])
@@ -521,3 +527,11 @@ def run_kernel(P, K, S, tau_u_fine, noise, cmd_open, out):
         o[O_NB] = frc[1]
         o[O_LOST_A] = lost_a
         o[O_LOST_B] = lost_b
+        # the logged motor torque is the current measured over the period (what
+        # acted, DATA.md's timing), through the 12-bit ADC
+        if quantize:
+            o[O_TAU_A_LOG] = _quantize(sum_a / nsub + S[S_TM_SIGMA] * noise[k, 3], tm_lsb, tm_fs)
+            o[O_TAU_B_LOG] = _quantize(sum_b / nsub + S[S_TM_SIGMA] * noise[k, 4], tm_lsb, tm_fs)
+        else:
+            o[O_TAU_A_LOG] = sum_a / nsub
+            o[O_TAU_B_LOG] = sum_b / nsub

@@ -24,8 +24,10 @@ TRUTH_COLUMNS = {
     "phi_alpha_dot_true": kn.O_PHI_A_DOT,
     "phi_beta_dot_true": kn.O_PHI_B_DOT,
     "tau_u_true": kn.O_TAU_U,
-    "tau_m_alpha_true": kn.O_TAU_A,
+    "tau_m_alpha_true": kn.O_TAU_A,  # actual torque at t_k (current loop state)
     "tau_m_beta_true": kn.O_TAU_B,
+    "tau_m_alpha_cmd": kn.O_TAU_A_CMD,  # the controller's command
+    "tau_m_beta_cmd": kn.O_TAU_B_CMD,
     "F_Na": kn.O_NA,
     "F_Nb": kn.O_NB,
     "F_Na_min": kn.O_NA_MIN,
@@ -150,7 +152,7 @@ def simulate(
     t_fine = np.arange(n * cfg.substeps) / (c.rate_hz * cfg.substeps)
     tau_u_fine = np.ascontiguousarray(profile(t_fine), dtype=np.float64)
     rng = np.random.default_rng(seed)
-    noise = rng.standard_normal((n, 3))
+    noise = rng.standard_normal((n, 5))
     S = config_vector(cfg)
     cmd = np.zeros((n, 2))
     if open_loop_torques is not None:
@@ -170,10 +172,10 @@ def simulate(
         "t": t,
         "theta": out[:, kn.O_THETA_M],
         "tau_u": out[:, kn.O_TAU_U_M],
-        "tau_m_alpha": out[:, kn.O_TAU_A_CMD],
+        "tau_m_alpha": out[:, kn.O_TAU_A_LOG],
     }
     if not cfg.single_worm:
-        logged["tau_m_beta"] = out[:, kn.O_TAU_B_CMD]
+        logged["tau_m_beta"] = out[:, kn.O_TAU_B_LOG]
     logged["phi_alpha"] = out[:, kn.O_PHI_A_M]
     if not cfg.single_worm:
         logged["phi_beta"] = out[:, kn.O_PHI_B_M]
@@ -184,7 +186,7 @@ def simulate(
         "rig": "single-worm" if cfg.single_worm else "dual-worm",
         "rate_hz": repr(float(c.rate_hz)),
         "seed": str(seed),
-        "torque_timing": "held",
+        "torque_timing": "held",  # the logged torque is the mean over its period
         "link_counts": str(cfg.link_counts),
         "worm_counts": str(cfg.worm_counts),
         "k_tooth": repr(cfg.k_tooth),
