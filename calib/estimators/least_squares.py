@@ -1,0 +1,338 @@
+"""Least-squares estimate of friction, inertia and damping from eq (7)'s equation error.
+
+``LeastSquaresEstimator(...).fit(runs, prior)``, scikit-learn style: results in
+``params_``, ``std_``, ``cov_``, ``identified_``, ``reasons_``, ``diagnostics_``.
+
+Per run: link speed and acceleration from a zero-phase Savitzky-Golay
+differentiator of the finest angle channel, per segment; the samples in case I
+(moving, away from stops, both flanks loaded under the current estimate) enter a
+bounded ``scipy.optimize.least_squares`` fit, each residual divided by its
+predicted standard deviation (sensor noise propagated through eq (7)). The
+covariance is ``s^2 (J^T J)^-1`` with the weighted residual variance ``s^2``. A
+parameter whose relative standard deviation exceeds ``max_rel_std`` is marked not
+identified, frozen at its prior value, and the fit is repeated without it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+
+from calib.estimators.derivatives import TRUNCATE, differentiate, filt, noise_gain
+from calib.estimators.equation import Samples, contact_ok, terms
+from calib.estimators.parameters import BOUNDS, ESTIMATED
+from calib.io.run import Run
+from calib.model.params import PlantParams
+
+#: parameters of the beta worm, absent on a single-worm rig
+BETA = ("mu_s_beta", "mu_d_beta", "J_beta", "C_beta")
+
+
+def robust_noise(x: NDArray[np.float64]) -> float:
+    """White-noise std of a slowly varying signal: MAD of second differences / sqrt(6)."""
+    d2 = np.diff(x, 2)
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / np.sqrt(6.0))
+
+
+@dataclass
+class _Prepared:
+    samples: Samples
+    sigma_u: float
+    sigma_m: float
+    sigma_v: float
+    sigma_a: float
+    run_index: NDArray[np.int64]
+    t: NDArray[np.float64]
+
+
+def _dilate(mask: NDArray[np.bool_], n: int) -> NDArray[np.bool_]:
+    if n <= 0:
+        return mask
+    k = np.ones(2 * n + 1)
+    return np.convolve(mask.astype(float), k, mode="same") > 0
+
+
+@dataclass
+class LeastSquaresEstimator:
+    """Bounded nonlinear least squares on eq (7) (see module docstring).
+
+    Args:
+        sigma_s: width of the Gaussian filter, s (docs/estimators.md).
+        decimate: use every n-th sample (the filtered residuals are correlated
+            over the filter's width anyway; the covariance accounts for the rest).
+        min_speed: link speed (rad/s) below which a sample is not used.
+        stop_guard_s: samples within this time of a stop are not used (the
+            smoothing window would straddle the stick).
+        max_rel_std: relative std above which a parameter is not identified.
+        frozen: parameters kept at their prior from the start.
+    """
+
+    sigma_s: float = 0.03
+    decimate: int = 8
+    min_speed: float = 5e-4
+    stop_guard_s: float = 0.1
+    max_rel_std: float = 0.25
+    frozen: tuple[str, ...] = ()
+
+    params_: dict[str, float] = field(init=False, default_factory=dict)
+    std_: dict[str, float] = field(init=False, default_factory=dict)
+    cov_: NDArray[np.float64] | None = field(init=False, default=None)
+    cov_names_: list[str] = field(init=False, default_factory=list)
+    identified_: dict[str, bool] = field(init=False, default_factory=dict)
+    reasons_: dict[str, str] = field(init=False, default_factory=dict)
+    diagnostics_: dict[str, Any] = field(init=False, default_factory=dict)
+    prior_: PlantParams | None = field(init=False, default=None)
+
+    # ------------------------------------------------------------------ data
+    def _prepare(self, runs: Sequence[Run], prior: PlantParams) -> _Prepared:
+        parts: list[Samples] = []
+        idx, ts = [], []
+        su, sm, sv, sa = [], [], [], []
+        for i, run in enumerate(runs):
+            d = run.data
+            kin = differentiate(run, prior, self.sigma_s)
+            single = "tau_m_beta" not in d
+            tmb = np.zeros(len(d)) if single else d["tau_m_beta"].to_numpy()
+            dt = run.period
+            sig = self.sigma_s / dt
+            # noise: the channels' white noise (or quantization) through the filters
+            g0 = noise_gain(sig, 0)
+            q = kin.resolution / np.sqrt(12.0)
+            su.append(max(robust_noise(d["tau_u"].to_numpy()), 1e-4) * g0)
+            sm.append(max(robust_noise(d["tau_m_alpha"].to_numpy()), 1e-5) * g0)
+            sv.append(q * noise_gain(sig, 1) / dt)
+            sa.append(q * noise_gain(sig, 2) / dt**2)
+
+            def f0(v, run=run):
+                return filt(run, v, self.sigma_s)
+
+            x = Samples(f0(d["tau_u"].to_numpy()), f0(d["tau_m_alpha"].to_numpy()), f0(tmb),
+                        kin.theta_dot, kin.theta_ddot, single)  # fmt: skip
+            n = int(2 * TRUNCATE * sig) | 1
+            slow = ~kin.valid | (np.abs(np.nan_to_num(kin.theta_dot)) < self.min_speed)
+            guard = round(self.stop_guard_s / dt)
+            ok = ~_dilate(slow, guard)
+            # one direction over the whole smoothing window
+            sgn = np.sign(np.nan_to_num(kin.theta_dot))
+            ok &= ~_dilate(np.r_[False, np.diff(sgn) != 0], n // 2)
+            ok &= np.arange(ok.size) % self.decimate == 0
+            parts.append(x.take(ok))
+            idx.append(np.full(int(ok.sum()), i))
+            ts.append(d["t"].to_numpy()[ok])
+        if len({p.single for p in parts}) > 1:
+            raise ValueError("cannot fit single-worm and dual-worm runs together")
+        cat = Samples(*(np.concatenate([getattr(p, f) for p in parts]) for f in
+                        ("tau_u", "tau_m_alpha", "tau_m_beta", "theta_dot", "theta_ddot")),
+                      single=parts[0].single)  # fmt: skip
+        return _Prepared(cat, float(np.median(su)), float(np.median(sm)), float(np.max(sv)),
+                         float(np.max(sa)), np.concatenate(idx), np.concatenate(ts))  # fmt: skip
+
+    # ------------------------------------------------------------------ model
+    @staticmethod
+    def _plant(prior: PlantParams, names: list[str], x: NDArray[np.float64]) -> PlantParams:
+        """Free vector -> plant. mu_s is carried as mu_s - mu_d >= 0."""
+        v = dict(zip(names, x, strict=True))
+        values = {}
+        for n, val in v.items():
+            if n.startswith("dmu_"):
+                continue
+            values[n] = float(val)
+        base = prior.with_values(**values)
+        for worm in ("alpha", "beta"):
+            key = f"dmu_{worm}"
+            if key in v:
+                values[f"mu_s_{worm}"] = getattr(base, f"mu_d_{worm}") + float(v[key])
+        return prior.with_values(**values)
+
+    def _sigma(self, p: PlantParams, prep: _Prepared, tt: dict[str, NDArray]) -> NDArray:
+        var = (
+            prep.sigma_u**2
+            + (tt["k_a"] * prep.sigma_m) ** 2
+            + (tt["k_b"] * prep.sigma_m) ** 2
+            + (tt["J_T"] * prep.sigma_a) ** 2
+            + (tt["C_T"] * prep.sigma_v) ** 2
+        )
+        return np.sqrt(var)
+
+    # ------------------------------------------------------------------ fit
+    def fit(self, runs: Sequence[Run], prior: PlantParams) -> LeastSquaresEstimator:
+        """Estimate from ``runs`` starting at (and falling back to) ``prior``."""
+        self.prior_ = prior
+        prep = self._prepare(runs, prior)
+        frozen = set(self.frozen)
+        self.reasons_ = {n: "frozen by the caller" for n in frozen}
+        if prep.samples.single:
+            for n in BETA:
+                frozen.add(n)
+                self.reasons_[n] = "single-worm rig: no beta worm"
+        estimate = prior
+        for _round in range(4):
+            free = [n for n in ESTIMATED if n not in frozen]
+            result = self._solve(estimate, prior, free, prep)
+            estimate, cov, names, mask, resid_var, sol = result
+            std = self._std(estimate, cov, names)
+            worst = None
+            for n in free:
+                value = getattr(estimate, n)
+                rel = std[n] / abs(value) if value != 0 else np.inf
+                if not np.isfinite(rel) or rel > self.max_rel_std:
+                    if worst is None or rel > worst[1]:
+                        worst = (n, rel)
+            if worst is None:
+                break
+            n, rel = worst
+            frozen.add(n)
+            self.reasons_[n] = (
+                f"relative std {rel:.2g} > {self.max_rel_std:g}: the data do not pin it down"
+                + (" (needs slow motion below 0.006 rad/s)" if n in ("epsilon",) else "")
+                + (" (mu_s needs slow motion or breakaways)" if n.startswith("mu_s") else "")
+            )
+            estimate = estimate.with_values(**{n: getattr(prior, n)})
+        self._store(estimate, prior, cov, names, std, frozen, prep, mask, resid_var, sol)
+        return self
+
+    def _solve(self, start: PlantParams, prior: PlantParams, free: list[str], prep: _Prepared):
+        names = [f"dmu_{n[5:]}" if n.startswith("mu_s_") else n for n in free]
+        x0 = []
+        lo, hi = [], []
+        for n, full in zip(names, free, strict=True):
+            if n.startswith("dmu_"):
+                worm = n[4:]
+                x0.append(
+                    max(getattr(start, f"mu_s_{worm}") - getattr(start, f"mu_d_{worm}"), 1e-4)
+                )
+                lo.append(0.0)
+                hi.append(0.3)
+            else:
+                x0.append(getattr(start, full))
+                lo.append(BOUNDS[full][0])
+                hi.append(BOUNDS[full][1])
+        x0 = np.clip(np.array(x0), np.array(lo) + 1e-12, np.array(hi) - 1e-12)
+        scale = np.maximum(np.abs(x0), 1e-6)
+        mask = np.ones(len(prep.samples), dtype=bool)
+        est = start
+        for _outer in range(3):
+            x = prep.samples.take(mask)
+            sigma = self._sigma(est, prep, terms(est, x))
+
+            def fun(xx, x=x, sigma=sigma):
+                return terms(self._plant(prior, names, xx), x)["residual"] / sigma
+
+            sol = least_squares(fun, x0, bounds=(lo, hi), x_scale=scale, method="trf")
+            est = self._plant(prior, names, sol.x)
+            x0 = sol.x
+            # case I under the new estimate, and no stick-slip outliers (4 robust sigma)
+            allx = prep.samples
+            r_all = terms(est, allx)["residual"] / self._sigma(est, prep, terms(est, allx))
+            spread = 1.4826 * np.median(np.abs(r_all[mask]))
+            new_mask = contact_ok(est, allx) & (np.abs(r_all) < 4.0 * spread)
+            if np.array_equal(new_mask, mask):
+                break
+            mask = new_mask
+        dof = max(sol.fun.size - len(names), 1)
+        resid_var = float(sol.fun @ sol.fun / dof)
+        self._tau = integrated_autocorrelation(sol.fun)
+        # filtered residuals are correlated over the filter's width (and model error is
+        # not white): heteroscedasticity- and autocorrelation-consistent covariance
+        lags = int(np.ceil(4 * self.sigma_s * 600.0 / self.decimate))
+        cov = hac_covariance(sol.jac, sol.fun, lags) * dof / max(dof - 0, 1)
+        return est, cov, names, mask, resid_var, sol
+
+    @staticmethod
+    def _std(est: PlantParams, cov: NDArray, names: list[str]) -> dict[str, float]:
+        """Std per plant key; mu_s = mu_d + dmu carries both variances and their covariance."""
+        i = {n: k for k, n in enumerate(names)}
+        out = {}
+        for n in names:
+            if n.startswith("dmu_"):
+                worm = n[4:]
+                a, b = i[n], i.get(f"mu_d_{worm}")
+                var = cov[a, a] + (cov[b, b] + 2 * cov[a, b] if b is not None else 0.0)
+                out[f"mu_s_{worm}"] = float(np.sqrt(max(var, 0.0)))
+            else:
+                out[n] = float(np.sqrt(max(cov[i[n], i[n]], 0.0)))
+        return out
+
+    def _store(self, est, prior, cov, names, std, frozen, prep, mask, resid_var, sol) -> None:
+        self.params_ = {n: float(getattr(est, n)) for n in ESTIMATED}
+        self.identified_ = {n: n not in frozen for n in ESTIMATED}
+        self.std_ = {n: (std.get(n, float("nan")) if self.identified_[n] else float("nan"))
+                     for n in ESTIMATED}  # fmt: skip
+        # covariance in plant keys (mu_s = mu_d + dmu): linear map T from the free vector
+        keys = [f"mu_s_{n[4:]}" if n.startswith("dmu_") else n for n in names]
+        t = np.eye(len(names))
+        for k, n in enumerate(names):
+            if n.startswith("dmu_") and f"mu_d_{n[4:]}" in names:
+                t[k, names.index(f"mu_d_{n[4:]}")] = 1.0
+        self.cov_ = t @ cov @ t.T
+        self.cov_names_ = keys
+        x = prep.samples.take(mask)
+        tt = terms(est, x)
+        y = tt["rhs"]
+        pred = tt["J_T"] * x.theta_ddot + tt["C_T"] * x.theta_dot
+        self.diagnostics_ = {
+            "samples_used": int(mask.sum()),
+            "samples_case_I_rejected": int((~mask).sum()),
+            "residual_rms_Nm": float(np.sqrt(np.mean(tt["residual"] ** 2))),
+            "weighted_residual_var": resid_var,
+            "residual_correlation_samples": float(getattr(self, "_tau", 1.0)),
+            "noise": {
+                "tau_u": prep.sigma_u,
+                "tau_m": prep.sigma_m,
+                "theta_dot": prep.sigma_v,
+                "theta_ddot": prep.sigma_a,
+            },
+            "fit_percent": fit_percent(y, pred),
+            "optimizer": {
+                "status": int(sol.status),
+                "nfev": int(sol.nfev),
+                "cost": float(sol.cost),
+            },
+        }
+
+
+def hac_covariance(jac: NDArray, r: NDArray, lags: int) -> NDArray:
+    """Newey-West covariance of a least-squares estimate: ``A^-1 S A^-1``.
+
+    ``A = J^T J``; ``S`` sums the scores ``g_i = J_i r_i`` and their lagged
+    products up to ``lags`` with Bartlett weights. With white residuals it
+    reduces to ``sigma^2 (J^T J)^-1``.
+    """
+    g = jac * r[:, None]
+    meat = g.T @ g
+    for lag in range(1, min(lags, r.size - 1) + 1):
+        w = 1.0 - lag / (lags + 1.0)
+        c = g[:-lag].T @ g[lag:]
+        meat += w * (c + c.T)
+    a_inv = np.linalg.pinv(jac.T @ jac)
+    return a_inv @ meat @ a_inv
+
+
+def integrated_autocorrelation(r: NDArray[np.float64], max_lag: int = 200) -> float:
+    """1 + 2 sum of the residual autocorrelation up to its first drop below 0.05.
+
+    The variance of a mean of correlated samples is this many times that of
+    white ones; the covariance of the estimate is inflated by it.
+    """
+    r = r - r.mean()
+    den = float(r @ r)
+    if den == 0.0:
+        return 1.0
+    tau = 1.0
+    for k in range(1, min(max_lag, r.size // 4)):
+        rho = float(r[:-k] @ r[k:]) / den
+        if rho < 0.05:
+            break
+        tau += 2.0 * rho
+    return tau
+
+
+def fit_percent(measured: NDArray, predicted: NDArray) -> float:
+    """100 (1 - NRMSE): 100 * (1 - ||y - yhat|| / ||y - mean(y)||)."""
+    den = np.linalg.norm(measured - np.mean(measured))
+    return float(100.0 * (1.0 - np.linalg.norm(measured - predicted) / den)) if den > 0 else 0.0

@@ -1,0 +1,54 @@
+"""Least-squares estimator (work in progress, issue 4): what already holds.
+
+On a simulated worn joint with ideal sensors and no backlash, the equation-error
+fit recovers the dynamic friction and the worm inertias. The issue's full
+accuracy table (quantized sensors, backlash, mu_s, epsilon, dampings, honest
+3-sigma intervals) is not met yet: see the issue 4 note.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib.estimators.least_squares import LeastSquaresEstimator, hac_covariance
+from calib.model.params import ParameterFile, PlantParams
+from calib.sim.config import SimConfig
+from calib.sim.profiles import excitation
+from calib.sim.simulate import simulate
+
+WORN = PlantParams().with_values(mu_s_alpha=0.15, mu_d_alpha=0.125, mu_s_beta=0.176,
+                                 mu_d_beta=0.154, C_alpha=0.0013, C_beta=0.0012)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    res = simulate(WORN, ParameterFile(), excitation(90.0, 2), 90.0,
+                   SimConfig(quantize=False), seed=5)  # fmt: skip
+    return LeastSquaresEstimator(min_speed=0.004).fit([res.run], PlantParams())
+
+
+def test_dynamic_friction_and_worm_inertias(fitted):
+    p = fitted.params_
+    for worm in ("alpha", "beta"):
+        assert fitted.identified_[f"mu_d_{worm}"]
+        # the issue's tolerance for mu_d
+        assert abs(p[f"mu_d_{worm}"] / getattr(WORN, f"mu_d_{worm}") - 1) < 0.02
+        assert fitted.identified_[f"J_{worm}"]
+        # the issue's tolerance for identified inertias
+        assert abs(p[f"J_{worm}"] / getattr(WORN, f"J_{worm}") - 1) < 0.10
+    # the link inertia is ~1 % of |J_T|: the fit must say it cannot pin it down
+    assert not fitted.identified_["J_theta"]
+    assert p["J_theta"] == PlantParams().J_theta
+    assert "relative std" in fitted.reasons_["J_theta"]
+    assert fitted.diagnostics_["fit_percent"] > 90.0
+
+
+def test_hac_reduces_to_ols_for_white_residuals():
+    rng = np.random.default_rng(3)
+    jac = rng.standard_normal((20000, 3))
+    r = rng.standard_normal(20000) * 0.5
+    ols = 0.25 * np.linalg.inv(jac.T @ jac)
+    hac = hac_covariance(jac, r, lags=0)
+    # same estimator up to sampling of r^2 (20k samples: ~2 % on the diagonal)
+    np.testing.assert_allclose(np.diag(hac), np.diag(ols), rtol=0.05)
