@@ -334,3 +334,22 @@ def test_inspect_says_why_a_log_cannot_serve(tmp_path):
     assert "tau_m_alpha" in s["uses"]["friction"]["why"]
     assert "hardly moves" in s["uses"]["friction"]["why"]
     assert "phi_alpha" in s["uses"]["backlash"]["why"]
+
+
+@pytest.mark.parametrize("bad", ['"1.0"', "true", "null", "[1.0]"])
+def test_json_non_numeric_values_are_refused_in_batches(tmp_path, bad):
+    """The batched decoder must refuse what the per-message one refuses."""
+    path = tmp_path / "j.mcap"
+    with path.open("wb") as f:
+        w = McapWriter(f)
+        w.start()
+        st = w.register_channel("/joint/state", "json", _json_schema(w, "S"))
+        for k in range(1000):
+            ns = round(k / RATE * 1e9)
+            value = bad if k == 700 else repr(0.001 * k)
+            w.add_message(st, ns, f'{{"theta": {value}}}'.encode(), ns)
+        w.finish()
+    with pytest.raises(LogError) as err:
+        read_run(path)
+    msg = str(err.value)
+    assert msg.startswith(f"{path}: theta: non-numeric value") and "t=1.1666" in msg

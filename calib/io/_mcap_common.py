@@ -178,6 +178,11 @@ class Series:
         self.ns.append(ns)
         self.values.append(value)
 
+    def extend(self, ns: np.ndarray, values: np.ndarray) -> None:
+        """Add many samples (int64 ns, float64 values)."""
+        self.ns.frombytes(np.ascontiguousarray(ns, dtype=np.int64).tobytes())
+        self.values.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
+
 
 def rate_hz(t: np.ndarray) -> float:
     """Sample rate (Hz) from the median interval of ``t`` (s); 0 for fewer than 2 samples."""

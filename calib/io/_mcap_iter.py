@@ -15,9 +15,10 @@ Finished file with chunk indexes (a ``ros2 bag record -s mcap`` file, a file fro
     any recorder), the chunks are read in file order and each one is parsed by
     this module with ``struct`` (and sorted by log time only if its messages
     are out of order), because the library's heap of Python objects costs about
-    8 us per message, 50 s on a 1-hour 600 Hz log; otherwise the library's own
-    ``iter_messages`` does the merge. Either way each chunk's uncompressed CRC is
-    checked and chunks without a wanted topic (per the chunk index) are skipped.
+    8 us per message, 50-60 s on a 1-hour 600 Hz log (this: about 1.5 us);
+    otherwise the library's own ``iter_messages`` does the merge. Either way the
+    summary's CRC (from the footer) and each chunk's uncompressed CRC are
+    checked, and chunks without a wanted topic (per the chunk index) are skipped.
 
 Anything else -- a finished file without a summary section or without chunk
 indexes (for example unchunked), a file cut off at a record boundary
@@ -64,6 +65,7 @@ message.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import itertools
 import struct
@@ -130,6 +132,22 @@ except ImportError:  # pragma: no cover - lz4 is a dependency
     lz4_frame = None
 
 Item = tuple[Schema | None, Channel, Message]
+
+_MESSAGE_FIELDS = ["channel_id", "log_time", "data", "publish_time", "sequence"]
+if [f.name for f in dataclasses.fields(Message)] == _MESSAGE_FIELDS:
+    _new_message = Message  # positional: twice as fast as by keyword
+else:  # pragma: no cover - another mcap version's field order
+
+    def _new_message(
+        channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int
+    ) -> Message:
+        return Message(
+            channel_id=channel_id,
+            log_time=log_time,
+            data=data,
+            publish_time=publish_time,
+            sequence=sequence,
+        )
 
 
 def _corrupt(path: Path, where: str, exc: BaseException) -> LogError:
@@ -279,6 +297,9 @@ def _chunk_items(
     append = items.append
     routes = channels.routes
     unpack_message = _MESSAGE_HEAD.unpack_from
+    new_message = _new_message
+    # plain ints in locals: this loop runs once per message
+    message_op, head, fixed, data_at = int(Opcode.MESSAGE), 9, _MESSAGE_FIXED, _MESSAGE_HEAD.size
     end = len(buf)
     pos = 0
     last = -1
@@ -286,10 +307,10 @@ def _chunk_items(
     count = 0
     try:
         while pos < end:
-            if buf[pos] == Opcode.MESSAGE:
+            if buf[pos] == message_op:
                 _, length, channel_id, sequence, log_time, publish_time = unpack_message(buf, pos)
-                stop = pos + _RECORD_HEAD.size + length
-                if length < _MESSAGE_FIXED or stop > end:
+                stop = pos + head + length
+                if length < fixed or stop > end:
                     raise ValueError(f"message record of length {length} at chunk offset {pos}")
                 count += 1
                 route = routes.get(channel_id)
@@ -298,12 +319,12 @@ def _chunk_items(
                         (
                             route[0],  # type: ignore[index]
                             route[1],  # type: ignore[index]
-                            Message(
-                                channel_id=channel_id,
-                                log_time=log_time,
-                                data=buf[pos + _MESSAGE_HEAD.size : stop],
-                                publish_time=publish_time,
-                                sequence=sequence,
+                            new_message(
+                                channel_id,
+                                log_time,
+                                buf[pos + data_at : stop],
+                                publish_time,
+                                sequence,
                             ),
                         )
                     )

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import math
+from array import array
 from pathlib import Path
 
 import numpy as np
@@ -143,6 +144,76 @@ def _number(path: Path, key: str, value: object, topic: str, ns: int) -> float:
     return out
 
 
+_BATCH = 65536  # messages decoded per json.loads call
+
+
+def _decode_batch(
+    path: Path,
+    topic: str,
+    times: array,
+    datas: list[bytes],
+    series: dict[str, Series],
+    mapped: dict[tuple[str, str], str],
+    by_key: set[str],
+) -> None:
+    """Decode many messages of one topic with one ``json.loads`` (C speed).
+
+    Messages that all carry the same keys take the fast path; anything unusual
+    (invalid JSON, a non-object, differing keys, a non-numeric value) is
+    replayed message by message so that the error names the exact sample.
+    """
+    joined = b"[" + b",".join(datas) + b"]"
+    try:
+        # JSON booleans would pass as 1.0/0.0 through numpy: leave them to the slow path
+        objs = None if b"true" in joined or b"false" in joined else json.loads(joined)
+    except (ValueError, UnicodeDecodeError):
+        objs = None
+    if objs is not None and all(type(o) is dict for o in objs):
+        keys = list(objs[0])
+        n0 = len(keys)
+        if all(len(o) == n0 for o in objs):
+            try:
+                cols = {k: [o[k] for o in objs] for k in keys}
+            except KeyError:
+                cols = None
+            if cols is not None:
+                ns = np.frombuffer(times, dtype=np.int64)
+                for key, col in cols.items():
+                    name = mapped.get((topic, key)) or (key if key in by_key else None)
+                    if name is None:
+                        continue
+                    try:
+                        values = np.array(col)
+                    except ValueError:  # ragged lists
+                        break
+                    if values.dtype.kind not in "fi" or values.ndim != 1:
+                        break  # a string, null, list...: the slow path names it
+                    _series(path, series, name, topic).extend(ns, values)
+                else:
+                    return
+    # slow path: exact errors (and any key layout)
+    for ns, data in zip(times, datas, strict=True):
+        try:
+            obj = json.loads(data)
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise LogError(path, topic, f"message is not valid JSON ({exc})") from exc
+        if not isinstance(obj, dict):
+            raise LogError(path, topic, "message is not a JSON object")
+        for key, value in obj.items():
+            name = mapped.get((topic, key)) or (key if key in by_key else None)
+            if name is not None:
+                _series(path, series, name, topic).append(ns, _number(path, name, value, topic, ns))
+
+
+def _series(path: Path, series: dict[str, Series], name: str, topic: str) -> Series:
+    s = series.get(name)
+    if s is None:
+        s = series[name] = Series(topic)
+    elif s.topic != topic:
+        raise LogError(path, name, f"channel on two topics, {s.topic} and {topic}")
+    return s
+
+
 def read_mcap_json(path: Path, mapping: Mapping = IDENTITY) -> Run:
     """Read an MCAP file in the JSON layout (``mapping``: other topics/keys/units).
 
@@ -160,33 +231,29 @@ def read_mcap_json(path: Path, mapping: Mapping = IDENTITY) -> Run:
     digest = sha256_file(path)
     ingest: dict[str, str] = {}
     series: dict[str, Series] = {}
+    # (topic, key) -> channel for mapped channels; unmapped ones by their own key
+    mapped = {(cm.topic, cm.field or c): c for c, cm in mapping.channels.items() if cm.topic}
+    by_key = {c for c in CHANNEL_UNITS if c != "t"} - {c for _, c in mapped.items()}
+    batches: dict[str, tuple[array, list[bytes]]] = {}
+
+    def flush(topic: str) -> None:
+        times, datas = batches.pop(topic)
+        _decode_batch(path, topic, times, datas, series, mapped, by_key)
+
     with mcap_errors(path), path.open("rb") as f:
         metadata = read_metadata_tolerant(path, f, METADATA_NAME)
-        loads = json.loads
-        # (topic, key) -> channel for mapped channels; unmapped ones by their own key
-        mapped = {(cm.topic, cm.field or c): c for c, cm in mapping.channels.items() if cm.topic}
-        by_key = {c for c in CHANNEL_UNITS if c != "t"} - {c for _, c in mapped.items()}
         for _schema, channel, message in iter_messages(path, f):
             if channel.message_encoding != MessageEncoding.JSON:
                 continue
-            topic = channel.topic
-            try:
-                obj = loads(message.data)
-            except (ValueError, UnicodeDecodeError) as exc:
-                raise LogError(path, topic, f"message is not valid JSON ({exc})") from exc
-            if not isinstance(obj, dict):
-                raise LogError(path, topic, "message is not a JSON object")
-            ns = message.log_time
-            for key, value in obj.items():
-                name = mapped.get((topic, key)) or (key if key in by_key else None)
-                if name is None:
-                    continue
-                s = series.get(name)
-                if s is None:
-                    s = series[name] = Series(topic)
-                elif s.topic != topic:
-                    raise LogError(path, name, f"channel on two topics, {s.topic} and {topic}")
-                s.append(ns, _number(path, name, value, topic, ns))
+            batch = batches.get(channel.topic)
+            if batch is None:
+                batch = batches[channel.topic] = (array("q"), [])
+            batch[0].append(message.log_time)
+            batch[1].append(message.data)
+            if len(batch[1]) >= _BATCH:
+                flush(channel.topic)
+        for topic in list(batches):
+            flush(topic)
     if "theta" not in series:
         have = ", ".join(series) or "none"
         raise LogError(path, "theta", f"missing channel (channels present: {have})")
