@@ -353,3 +353,27 @@ def test_json_non_numeric_values_are_refused_in_batches(tmp_path, bad):
         read_run(path)
     msg = str(err.value)
     assert msg.startswith(f"{path}: theta: non-numeric value") and "t=1.1666" in msg
+
+
+def test_ros2_joint_order_change_mid_bag_is_decoded_right(tmp_path):
+    """The fixed-layout fast path must not be fooled by a layout change."""
+    sig = _signals(1000)
+    path = tmp_path / "reorder.mcap"
+    with path.open("wb") as f:
+        w = Ros2Writer(f)
+        js = w.register_msgdef("sensor_msgs/msg/JointState",
+                               msg_definition("sensor_msgs/msg/JointState"))  # fmt: skip
+        for k, row in sig.iterrows():
+            ns = round(row.t * 1e9)
+            hdr = {"stamp": {"sec": ns // 10**9, "nanosec": ns % 10**9}, "frame_id": ""}
+            names = ["joint", "worm_alpha", "worm_beta"]
+            pos = [row.theta, row.phi_alpha, row.phi_beta]
+            eff = [0.0, row.tau_m_alpha, row.tau_m_beta]
+            if k >= 500:  # another driver order after a restart
+                names, pos, eff = names[::-1], pos[::-1], eff[::-1]
+            w.write_message("/joint_states", js, {"header": hdr, "name": names, "position": pos,
+                            "velocity": [], "effort": eff}, ns, ns)  # fmt: skip
+        w.finish()
+    run = read_run(path)
+    for c in ("theta", "phi_alpha", "phi_beta", "tau_m_alpha", "tau_m_beta"):
+        np.testing.assert_array_equal(run.data[c], sig[c])  # CDR float64: exact

@@ -35,6 +35,7 @@ each dependency after a line of 80 ``=`` and a ``MSG: pkg/Type`` line.
 from __future__ import annotations
 
 import math
+from array import array
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +44,7 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap_ros2.decoder import DecoderFactory
 from mcap_ros2.writer import Writer
 
+from calib.io._cdr import decode_batch
 from calib.io._files import require_file, sha256_file
 from calib.io._mcap_common import (
     METADATA_NAME,
@@ -265,6 +267,9 @@ def write_mcap_ros2(run: Run, path: Path, compression: Compression = "zstd") -> 
         writer.finish()
 
 
+_BATCH = 65536  # messages per fast-path decode
+
+
 def _at(values: Any, i: int) -> float:
     return float(values[i]) if i < len(values) else math.nan
 
@@ -321,8 +326,30 @@ class _Collector:
         self.series = {c: Series(topic) for c, (topic, _j, _f) in where.items()}
         # topic -> [(channel, joint, getter)]
         self.by_topic: dict[str, list[tuple[str, str | None, Any]]] = {}
+        self.specs: dict[str, list[tuple[str, str | None, str]]] = {}
         for c, (topic, joint, field) in where.items():
             self.by_topic.setdefault(topic, []).append((c, joint, _getter(path, topic, field)))
+            self.specs.setdefault(topic, []).append((c, joint, field))
+
+    def handle_batch(self, topic: str, type_name: str, times: array, datas: list[bytes],
+                     decode: Any) -> None:  # fmt: skip
+        """Many messages of one topic: the fixed-layout fast path, else one by one."""
+        values = decode_batch(type_name, datas, self.specs[topic])
+        if values is None:
+            for ns, data in zip(times, datas, strict=True):
+                self.handle(topic, decode(data), ns)
+            return
+        ns = np.frombuffer(times, dtype=np.int64)
+        for channel, v in values.items():
+            if channel == "theta" and np.isnan(v).any():
+                k = int(np.argmax(np.isnan(v)))
+                joint = next(j for c, j, _ in self.specs[topic] if c == "theta")
+                raise LogError(
+                    self.path,
+                    "theta",
+                    f"no joint named {joint!r} on {topic} at t={ns[k] / 1e9!r} s",
+                )
+            self.series[channel].extend(ns, v)
 
     def handle(self, topic: str, msg: Any, ns: int) -> None:
         index: dict[str, int] | None = None
@@ -381,29 +408,41 @@ def read_mcap_ros2(path: Path, mapping: Mapping = IDENTITY) -> Run:
     factory = DecoderFactory()
     collect = _Collector(path, sources(mapping))
     decoders: dict[int, Any] = {}
+    batches: dict[int, tuple[str, str, array, list[bytes]]] = {}
+
+    def flush(channel_id: int) -> None:
+        topic, type_name, times, datas = batches.pop(channel_id)
+        collect.handle_batch(topic, type_name, times, datas, decoders[channel_id])
+
     with mcap_errors(path), path.open("rb") as f:
         metadata = read_metadata_tolerant(path, f, METADATA_NAME)
         for schema, channel, message in iter_messages(path, f, list(collect.by_topic)):
-            decode = decoders.get(channel.id)
-            if decode is None:
-                expected = TOPIC_TYPES.get(channel.topic)
-                if (
-                    schema is None
-                    or channel.message_encoding != MessageEncoding.CDR
-                    or schema.encoding != SchemaEncoding.ROS2
-                    or (expected is not None and schema.name not in expected)
-                ):
-                    got = f"{schema.name} ({schema.encoding})" if schema else "no schema"
-                    want = expected[0] if expected else "a ROS 2 message"
-                    raise LogError(
-                        path,
-                        channel.topic,
-                        f"unknown schema {got}, encoding {channel.message_encoding}; "
-                        f"expected {want} (ros2msg, cdr)",
-                    )
-                decode = factory.decoder_for(channel.message_encoding, schema)
-                decoders[channel.id] = decode
-            collect.handle(channel.topic, decode(message.data), message.log_time)
+            batch = batches.get(channel.id)
+            if batch is None:
+                if channel.id not in decoders:
+                    expected = TOPIC_TYPES.get(channel.topic)
+                    if (
+                        schema is None
+                        or channel.message_encoding != MessageEncoding.CDR
+                        or schema.encoding != SchemaEncoding.ROS2
+                        or (expected is not None and schema.name not in expected)
+                    ):
+                        got = f"{schema.name} ({schema.encoding})" if schema else "no schema"
+                        want = expected[0] if expected else "a ROS 2 message"
+                        raise LogError(
+                            path,
+                            channel.topic,
+                            f"unknown schema {got}, encoding {channel.message_encoding}; "
+                            f"expected {want} (ros2msg, cdr)",
+                        )
+                    decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
+                batch = batches[channel.id] = (channel.topic, schema.name, array("q"), [])
+            batch[2].append(message.log_time)
+            batch[3].append(message.data)
+            if len(batch[3]) >= _BATCH:
+                flush(channel.id)
+        for channel_id in list(batches):
+            flush(channel_id)
     theta, others = collect.finish()
     if not theta.ns:
         raise LogError(path, "theta", f"missing channel (no messages on {theta.topic})")
