@@ -79,11 +79,11 @@ def summarize(run: Run, gap_periods: float = 10.0) -> dict[str, Any]:
     out["dwells"] = sum(1 for a, b in rests if b - a >= dwell_n and a > 0 and b < t.size)
     out["moving_fraction"] = float(moving.mean()) if t.size else 0.0
     out["min_detectable_speed_rad_s"] = v_min
-    out["uses"] = uses(run, out)
+    out["uses"] = uses(run, out, direction)
     return out
 
 
-def uses(run: Run, summary: dict[str, Any]) -> dict[str, dict[str, Any]]:
+def uses(run: Run, summary: dict[str, Any], direction: np.ndarray) -> dict[str, dict[str, Any]]:
     """Whether the log can serve friction, backlash or static calibration, and why not."""
     have = set(run.data.columns)
 
@@ -96,7 +96,7 @@ def uses(run: Run, summary: dict[str, Any]) -> dict[str, dict[str, Any]]:
     reasons = [f"missing {', '.join(missing)}"] if missing else []
     if summary["moving_fraction"] < 0.05:
         reasons.append("the joint hardly moves")
-    both = set(np.unique(_motion(run)[0])) >= {1.0, -1.0}
+    both = set(np.unique(direction)) >= {1.0, -1.0}
     if not both:
         reasons.append("motion in one direction only")
     out["friction"] = {"ok": not reasons, "why": "; ".join(reasons) or "motion logged both ways"}
