@@ -29,6 +29,9 @@ from calib.estimators.parameters import BOUNDS, ESTIMATED
 from calib.io.run import Run
 from calib.model.params import PlantParams
 
+#: the Stribeck curve's parameters: seen only in slow motion
+STRIBECK = {"mu_s_alpha", "mu_s_beta", "epsilon"}
+
 #: parameters of the beta worm, absent on a single-worm rig
 BETA = ("mu_s_beta", "mu_d_beta", "J_beta", "C_beta")
 
@@ -48,6 +51,10 @@ class _Prepared:
     sigma_a: float
     run_index: NDArray[np.int64]
     t: NDArray[np.float64]
+
+    def take(self, mask: NDArray[np.bool_]) -> _Prepared:
+        return _Prepared(self.samples.take(mask), self.sigma_u, self.sigma_m, self.sigma_v,
+                         self.sigma_a, self.run_index[mask], self.t[mask])  # fmt: skip
 
 
 def _dilate(mask: NDArray[np.bool_], n: int) -> NDArray[np.bool_]:
@@ -69,6 +76,8 @@ class LeastSquaresEstimator:
         stop_guard_s: samples within this time of a stop are not used (the
             smoothing window would straddle the stick).
         max_rel_std: relative std above which a parameter is not identified.
+        stribeck_speed: link speed (rad/s) above which friction is mu_d to 0.5 %
+            of ``mu_s - mu_d`` (5.3 epsilon cos(gamma) of worm speed, Table 1).
         frozen: parameters kept at their prior from the start.
     """
 
@@ -77,6 +86,7 @@ class LeastSquaresEstimator:
     min_speed: float = 5e-4
     stop_guard_s: float = 0.1
     max_rel_std: float = 0.25
+    stribeck_speed: float = 0.011
     frozen: tuple[str, ...] = ()
 
     params_: dict[str, float] = field(init=False, default_factory=dict)
@@ -193,6 +203,18 @@ class LeastSquaresEstimator:
                 + (" (mu_s needs slow motion or breakaways)" if n.startswith("mu_s") else "")
             )
             estimate = estimate.with_values(**{n: getattr(prior, n)})
+            if n in STRIBECK and prep.samples.theta_dot.size:
+                # the Stribeck excess now rests on a prior: keep only samples where it
+                # is below 0.5 % of mu_s - mu_d, so a wrong prior cannot leak into
+                # epsilon or the dampings
+                for other in STRIBECK - {n}:
+                    if other not in frozen:
+                        frozen.add(other)
+                        self.reasons_[other] = (
+                            f"left at the prior with {n} (the Stribeck region is not resolved)"
+                        )
+                        estimate = estimate.with_values(**{other: getattr(prior, other)})
+                prep = prep.take(np.abs(prep.samples.theta_dot) >= self.stribeck_speed)
         self._store(estimate, prior, cov, names, std, frozen, prep, mask, resid_var, sol)
         return self
 
