@@ -38,7 +38,7 @@ def assert_flanks_loaded(res):
 
     Above the Stribeck region on every sample; below it (starting from rest,
     where friction falls from mu_s to mu_d) the follower may lag for a few
-    periods: known limitation (2.8 % and 4.1 % of the slow samples in the Fig 7
+    periods: known limitation (2.7 % and 4.0 % of the slow samples in the Fig 7
     and Fig 9 runs), bounded here at 5 % (README, "Known limitations").
     """
     tr = res.truth
@@ -99,7 +99,7 @@ def test_controller_tracks_plant_with_friction_off_by_20_percent(table1):
     )  # fmt: skip
     res = simulate(worn, table1, eq21, 30.0, seed=4)
     err = res.max_tracking_error()
-    print(f"friction +20 %: max tracking error {err:.3e} rad (nominal plant ~3.3e-4)")
+    print(f"friction +20 %: max tracking error {err:.3e} rad")
     # bounded: within a few times the paper's figure; the integral absorbs the bias
     assert err < 3 * PAPER_ERROR
     # and worse than the matched controller, so validation can tell them apart
