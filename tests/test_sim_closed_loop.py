@@ -116,3 +116,20 @@ def test_seeded_and_reproducible(table1):
     # the log quantizes like the rig: link encoder counts of 2 pi / 20000
     counts = a["theta"].to_numpy() / (2 * np.pi / 20000)
     assert np.allclose(counts, np.round(counts), atol=1e-6)
+
+
+def test_drifting_friction(table1):
+    """A plant whose mu_d_alpha rises 20 % over the run (the EKF's and the job's test case)."""
+    p = PlantParams()
+    rate = 0.2 * p.mu_d_alpha / 30.0
+    drifting = simulate(p, table1, eq21, 30.0, seed=9, drift={"mu_d_alpha": rate})
+    still = simulate(p, table1, eq21, 30.0, seed=9)
+    assert drifting.run.metadata["truth_rate.mu_d_alpha"] == repr(rate)
+    t = still.truth["t"].to_numpy()
+    # identical until the drift matters, then the leader's torque differs
+    a = drifting.run.data["tau_m_alpha"].to_numpy()
+    b = still.run.data["tau_m_alpha"].to_numpy()
+    assert np.array_equal(a[t < 1e-3], b[t < 1e-3])
+    assert np.max(np.abs(a - b)[t > 20.0]) > 1e-3
+    # the Table 1 controller still tracks the drifting joint
+    assert drifting.max_tracking_error() < 3 * PAPER_ERROR

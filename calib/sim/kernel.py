@@ -295,11 +295,13 @@ def _engage(st, P, idx, flank, n_a, n_b, gap):
 
 
 @njit(cache=True)
-def run_kernel(P, K, S, tau_u_fine, noise, cmd_open, out):
+def run_kernel(P0, P_rate, K, S, tau_u_fine, noise, cmd_open, out):
     """Simulate ``out.shape[0]`` control periods.
 
     Args:
-        P: true plant (N_PLANT floats, PlantParams order).
+        P0: true plant at t = 0 (N_PLANT floats, PlantParams order).
+        P_rate: its drift per second (same layout; zeros for a constant plant):
+            the plant of control period k is ``P0 + t_k P_rate``.
         K: controller: estimates (first N_PLANT, same order) then N_CTRL settings.
         S: simulation configuration (N_SIM floats).
         tau_u_fine: user torque at every plant step, N m (n_ctrl * substeps).
@@ -309,6 +311,8 @@ def run_kernel(P, K, S, tau_u_fine, noise, cmd_open, out):
         out: (n_ctrl, N_OUT) output, filled in place.
     """
     n_ctrl = out.shape[0]
+    P = P0.copy()
+    drifting = np.any(P_rate != 0.0)
     nsub = int(S[S_SUBSTEPS])
     rate = K[N_PLANT + K_RATE]
     Ts = 1.0 / rate
@@ -379,6 +383,8 @@ def run_kernel(P, K, S, tau_u_fine, noise, cmd_open, out):
 
     for k in range(n_ctrl):
         i0 = k * nsub
+        if drifting:  # friction and damping that drift with temperature and wear
+            P[:] = P0 + (k * Ts) * P_rate
         tu_true = tau_u_fine[i0]
         coupled = st[X_CA] != 0.0 or st[X_CB] != 0.0
         th = st[X_TH] + (c_mesh * tu_true if coupled else 0.0)  # link angle, rad

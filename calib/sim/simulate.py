@@ -125,6 +125,7 @@ def simulate(
     seed: int = 0,
     open_loop_torques: NDArray[np.float64] | None = None,
     metadata: dict[str, str] | None = None,
+    drift: dict[str, float] | None = None,
 ) -> SimResult:
     """Run the rig in closed loop (or open loop with given motor torques).
 
@@ -139,6 +140,9 @@ def simulate(
         open_loop_torques: (n, 2) motor torques (N m) per control sample,
             replacing the controller (tests of the plant alone).
         metadata: extra metadata for the log.
+        drift: plant keys -> rate of change per second (e.g. a 20 % rise of
+            ``mu_d_alpha`` over the run); the log's ``truth.*`` is the plant at
+            t = 0 and ``truth_rate.*`` the rates.
 
     Returns:
         The logged run (DATA.md channels, metadata with the plant as
@@ -159,8 +163,14 @@ def simulate(
         cmd = np.ascontiguousarray(open_loop_torques, dtype=np.float64)
         S[kn.S_OPEN_LOOP] = 1.0
     out = np.zeros((n, kn.N_OUT))
+    rate = np.zeros(kn.N_PLANT)
+    for key, value in (drift or {}).items():
+        if key not in PLANT_KEYS:
+            raise ValueError(f"drift of an unknown plant key {key!r}")
+        rate[PLANT_KEYS.index(key)] = value
     kn.run_kernel(
         plant_vector(plant),
+        rate,
         controller_vector(controller.plant, c, extras),
         S,
         tau_u_fine,
@@ -192,6 +202,7 @@ def simulate(
         "k_tooth": repr(cfg.k_tooth),
     }
     meta.update({f"truth.{k}": repr(v) for k, v in plant.as_dict().items()})
+    meta.update({f"truth_rate.{k}": repr(float(v)) for k, v in (drift or {}).items()})
     meta.update(metadata or {})
     truth = pd.DataFrame({name: out[:, col] for name, col in TRUTH_COLUMNS.items()})
     truth.insert(0, "t", t)
