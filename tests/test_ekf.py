@@ -1,0 +1,43 @@
+"""Drift-tracking EKF (work in progress, issue 4): what already holds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib.estimators.ekf import DriftEKF
+from calib.model.params import ParameterFile, PlantParams
+from calib.sim.profiles import excitation
+from calib.sim.simulate import simulate
+
+T = 300.0
+
+
+@pytest.fixture(scope="module")
+def drifting():
+    p = PlantParams()
+    rate = 0.2 * p.mu_d_alpha / T  # a linear 20 % rise over the run
+    res = simulate(p, ParameterFile(), excitation(T, 3), T, seed=4, drift={"mu_d_alpha": rate})
+    return p, rate, DriftEKF().fit([res.run], p)
+
+
+def test_follows_a_20_percent_rise_of_mu_d_alpha(drifting):
+    p, rate, ekf = drifting
+    end = p.mu_d_alpha + rate * T
+    # the issue's criterion: within 5 % of the truth at the end of the run
+    assert abs(ekf.params_["mu_d_alpha"] / end - 1) < 0.05
+    # and it tracks along the way, not only at the end (same 5 %)
+    traj = ekf.trajectory_
+    truth = p.mu_d_alpha + rate * traj["t"]
+    late = traj["t"] > 0.2 * T  # after the initial convergence
+    assert np.max(np.abs(traj["mu_d_alpha"][late] / truth[late] - 1)) < 0.05
+    # the other worm did not drift: it stays put (the issue's 2 % for mu_d)
+    assert abs(ekf.params_["mu_d_beta"] / p.mu_d_beta - 1) < 0.02
+
+
+def test_covariance_stays_symmetric_positive_definite(drifting):
+    _p, _rate, ekf = drifting
+    assert ekf.diagnostics_["P_symmetric"]
+    assert ekf.diagnostics_["min_eigenvalue_P"] > 0.0
+    assert np.all(np.linalg.eigvalsh(ekf.cov_) > 0.0)
+    assert all(s > 0 for s in ekf.std_.values())
