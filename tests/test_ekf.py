@@ -41,3 +41,9 @@ def test_covariance_stays_symmetric_positive_definite(drifting):
     assert ekf.diagnostics_["min_eigenvalue_P"] > 0.0
     assert np.all(np.linalg.eigvalsh(ekf.cov_) > 0.0)
     assert all(s > 0 for s in ekf.std_.values())
+
+
+def test_damping_states_are_not_offered_as_estimates(drifting):
+    _p, _rate, ekf = drifting
+    assert ekf.identified_["mu_d_alpha"] and ekf.identified_["mu_d_beta"]
+    assert not ekf.identified_["C_alpha"] and "absorb model error" in ekf.reasons_["C_alpha"]

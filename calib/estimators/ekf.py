@@ -134,6 +134,8 @@ class DriftEKF:
     params_: dict[str, float] = field(init=False, default_factory=dict)
     std_: dict[str, float] = field(init=False, default_factory=dict)
     cov_: NDArray[np.float64] | None = field(init=False, default=None)
+    identified_: dict[str, bool] = field(init=False, default_factory=dict)
+    reasons_: dict[str, str] = field(init=False, default_factory=dict)
     trajectory_: dict[str, NDArray[np.float64]] = field(init=False, default_factory=dict)
     diagnostics_: dict[str, Any] = field(init=False, default_factory=dict)
 
@@ -195,6 +197,15 @@ class DriftEKF:
         self.params_ = {n: float(ekf.x[2 + i, 0]) for i, n in enumerate(TRACKED)}
         self.cov_ = ekf.P[2:, 2:].copy()
         self.std_ = {n: float(np.sqrt(self.cov_[i, i])) for i, n in enumerate(TRACKED)}
+        # measured on simulated logs (issue 4 note): the friction tracks to ~1 %, the
+        # damping states come out 2-3x the truth; they absorb model error, and are
+        # not offered as estimates
+        self.identified_ = {n: n.startswith("mu_d") for n in TRACKED}
+        self.reasons_ = {
+            n: "EKF damping states absorb model error (biased on simulated logs); use ls"
+            for n in TRACKED
+            if not self.identified_[n]
+        }
         self.trajectory_ = {"t": np.asarray(times)}
         vals = np.asarray(values).reshape(-1, len(TRACKED))
         sds = np.asarray(stds).reshape(-1, len(TRACKED))
