@@ -40,7 +40,7 @@ def test_dynamic_friction_and_worm_inertias(fitted):
     # the link inertia is ~1 % of |J_T|: the fit must say it cannot pin it down
     assert not fitted.identified_["J_theta"]
     assert p["J_theta"] == PlantParams().J_theta
-    assert "relative std" in fitted.reasons_["J_theta"]
+    assert "the data do not pin it down" in fitted.reasons_["J_theta"]
     assert fitted.diagnostics_["fit_percent"] > 90.0
 
 

@@ -57,6 +57,22 @@ class _Prepared:
                          self.sigma_a, self.run_index[mask], self.t[mask])  # fmt: skip
 
 
+def flank_lost(run: Run, plant: PlantParams, counts: float = 3.0) -> NDArray[np.bool_] | None:
+    """Samples where the two worms do not ride together on the wheel (dual worm).
+
+    In case I both worms follow the wheel, so ``phi_alpha/N - phi_beta/N`` keeps
+    its case-I value (the median over the run); a lifted flank moves it by up to
+    the backlash. ``counts`` worm-encoder counts of tolerance (at the link).
+    """
+    d = run.data
+    if "phi_alpha" not in d or "phi_beta" not in d:
+        return None
+    diff = d["phi_alpha"].to_numpy() / plant.N - d["phi_beta"].to_numpy() / plant.N_beta
+    steps = np.abs(np.diff(d["phi_alpha"].to_numpy()))
+    res = float(np.min(steps[steps > 0])) / plant.N if np.any(steps > 0) else 0.0
+    return np.abs(diff - np.median(diff)) > counts * res
+
+
 def _dilate(mask: NDArray[np.bool_], n: int) -> NDArray[np.bool_]:
     if n <= 0:
         return mask
@@ -83,7 +99,7 @@ class LeastSquaresEstimator:
 
     sigma_s: float = 0.03
     decimate: int = 8
-    min_speed: float = 5e-4
+    min_speed: float = 0.004
     stop_guard_s: float = 0.1
     max_rel_std: float = 0.25
     stribeck_speed: float = 0.011
@@ -130,6 +146,9 @@ class LeastSquaresEstimator:
             # one direction over the whole smoothing window
             sgn = np.sign(np.nan_to_num(kin.theta_dot))
             ok &= ~_dilate(np.r_[False, np.diff(sgn) != 0], n // 2)
+            lost = flank_lost(run, prior)
+            if lost is not None:  # a worm off its leading flank: not case I
+                ok &= ~_dilate(lost, n // 2)
             ok &= np.arange(ok.size) % self.decimate == 0
             parts.append(x.take(ok))
             idx.append(np.full(int(ok.sum()), i))
@@ -186,22 +205,32 @@ class LeastSquaresEstimator:
             result = self._solve(estimate, prior, free, prep)
             estimate, cov, names, mask, resid_var, sol = result
             std = self._std(estimate, cov, names)
-            worst = None
+            worst = None  # (name, relative std, reason)
             for n in free:
                 value = getattr(estimate, n)
+                lo, hi = BOUNDS[n]
+                if n.startswith("mu_s_"):  # carried as mu_s - mu_d in [0, 0.3]
+                    lo, hi = 0.0, 0.3
+                    value = value - getattr(estimate, "mu_d_" + n[5:])
+                tol = 1e-4 * (hi - lo)  # trf stays strictly inside: "on" = within 1e-4
+                at_bound = value <= lo + tol or value >= hi - tol
+                if at_bound:  # the Jacobian's std means nothing on a bound
+                    worst = (n, np.inf, f"ran onto its bound {BOUNDS[n]}")
+                    break
                 rel = std[n] / abs(value) if value != 0 else np.inf
                 if not np.isfinite(rel) or rel > self.max_rel_std:
                     if worst is None or rel > worst[1]:
-                        worst = (n, rel)
+                        worst = (n, rel, f"relative std {rel:.2g} > {self.max_rel_std:g}")
             if worst is None:
                 break
-            n, rel = worst
+            n, _rel, why = worst
             frozen.add(n)
-            self.reasons_[n] = (
-                f"relative std {rel:.2g} > {self.max_rel_std:g}: the data do not pin it down"
-                + (" (needs slow motion below 0.006 rad/s)" if n in ("epsilon",) else "")
-                + (" (mu_s needs slow motion or breakaways)" if n.startswith("mu_s") else "")
-            )
+            hint = ""
+            if n == "epsilon":
+                hint = " (needs slow motion below 0.006 rad/s)"
+            elif n.startswith("mu_s"):
+                hint = " (mu_s needs slow motion or breakaways)"
+            self.reasons_[n] = f"{why}: the data do not pin it down{hint}"
             estimate = estimate.with_values(**{n: getattr(prior, n)})
             if n in STRIBECK and prep.samples.theta_dot.size:
                 # the Stribeck excess now rests on a prior: keep only samples where it
