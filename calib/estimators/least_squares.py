@@ -73,6 +73,13 @@ def flank_lost(run: Run, plant: PlantParams, counts: float = 3.0) -> NDArray[np.
     return np.abs(diff - np.median(diff)) > counts * res
 
 
+def _mid(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Values half a sample later: the mean of samples k and k + 1 (last one NaN)."""
+    out = np.full_like(x, np.nan)
+    out[:-1] = 0.5 * (x[:-1] + x[1:])
+    return out
+
+
 def _dilate(mask: NDArray[np.bool_], n: int) -> NDArray[np.bool_]:
     if n <= 0:
         return mask
@@ -137,8 +144,14 @@ class LeastSquaresEstimator:
             def f0(v, run=run):
                 return filt(run, v, self.sigma_s)
 
-            x = Samples(f0(d["tau_u"].to_numpy()), f0(d["tau_m_alpha"].to_numpy()), f0(tmb),
-                        kin.theta_dot, kin.theta_ddot, single)  # fmt: skip
+            tu_f, thd, thdd = f0(d["tau_u"].to_numpy()), kin.theta_dot, kin.theta_ddot
+            if run.metadata.get("torque_timing", "held") == "held":
+                # DATA.md: row k's motor torques act over [t_k, t_k + 1/f_s); angles and
+                # tau_u are sampled at t_k. Put everything at the middle of the period:
+                # half a period of skew is a phase lag that J_T turns into a damping
+                # error of J_T w^2 T/2 (docs/estimators.md)
+                tu_f, thd, thdd = _mid(tu_f), _mid(thd), _mid(thdd)
+            x = Samples(tu_f, f0(d["tau_m_alpha"].to_numpy()), f0(tmb), thd, thdd, single)
             n = int(2 * TRUNCATE * sig) | 1
             slow = ~kin.valid | (np.abs(np.nan_to_num(kin.theta_dot)) < self.min_speed)
             guard = round(self.stop_guard_s / dt)
