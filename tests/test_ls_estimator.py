@@ -1,9 +1,10 @@
 """Least-squares estimator (work in progress, issue 4): what already holds.
 
-On a simulated worn joint with ideal sensors and no backlash, the equation-error
-fit recovers the dynamic friction and the worm inertias. The issue's full
-accuracy table (quantized sensors, backlash, mu_s, epsilon, dampings, honest
-3-sigma intervals) is not met yet: see the issue 4 note.
+On a simulated worn joint with ideal sensors and no backlash the equation-error
+fit meets the issue's tolerances for every parameter. Not yet: the same with
+quantized encoders (the dampings come out 15-25 % low), and intervals that
+cover the truth at 3 sigma (the errors left are model bias, not noise): see the
+issue 4 note.
 """
 
 from __future__ import annotations
@@ -28,15 +29,18 @@ def fitted():
     return LeastSquaresEstimator(min_speed=0.004).fit([res.run], PlantParams())
 
 
-def test_dynamic_friction_and_worm_inertias(fitted):
+#: the issue's tolerances (relative): mu_d 2 %, mu_s 5 %, dampings 10 %,
+#: epsilon 30 % with slow segments (the excitation has them), inertias 10 %
+TOLERANCE = {"mu_d": 0.02, "mu_s": 0.05, "C_": 0.10, "epsilon": 0.30, "J_": 0.10}
+
+
+def test_ideal_sensors_meet_the_issue_tolerances(fitted):
     p = fitted.params_
-    for worm in ("alpha", "beta"):
-        assert fitted.identified_[f"mu_d_{worm}"]
-        # the issue's tolerance for mu_d
-        assert abs(p[f"mu_d_{worm}"] / getattr(WORN, f"mu_d_{worm}") - 1) < 0.02
-        assert fitted.identified_[f"J_{worm}"]
-        # the issue's tolerance for identified inertias
-        assert abs(p[f"J_{worm}"] / getattr(WORN, f"J_{worm}") - 1) < 0.10
+    for name in ("mu_d_alpha", "mu_d_beta", "mu_s_alpha", "mu_s_beta", "epsilon",
+                 "J_alpha", "J_beta", "C_alpha", "C_beta"):  # fmt: skip
+        tol = next(v for k, v in TOLERANCE.items() if name.startswith(k))
+        assert fitted.identified_[name], fitted.reasons_.get(name)
+        assert abs(p[name] / getattr(WORN, name) - 1) < tol, name
     # the link inertia is ~1 % of |J_T|: the fit must say it cannot pin it down
     assert not fitted.identified_["J_theta"]
     assert p["J_theta"] == PlantParams().J_theta
