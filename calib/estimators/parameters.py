@@ -1,24 +1,12 @@
-"""Estimated parameters: names, bounds, scales and the frozen flag (MuJoCo sysid style)."""
+"""Estimated parameters: their names and physical bounds."""
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 #: the plant keys the estimators may change; geometry (r_*, gamma) is known and fixed
 ESTIMATED: tuple[str, ...] = (
     "mu_s_alpha", "mu_s_beta", "mu_d_alpha", "mu_d_beta", "epsilon",
     "J_theta", "J_alpha", "J_beta", "C_theta", "C_alpha", "C_beta",
 )  # fmt: skip
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    """One estimated parameter: physical bounds, and frozen (kept at the prior)."""
-
-    name: str
-    lower: float
-    upper: float
-    frozen: bool = False
 
 
 BOUNDS: dict[str, tuple[float, float]] = {
@@ -34,8 +22,3 @@ BOUNDS: dict[str, tuple[float, float]] = {
     "C_alpha": (0.0, 0.05),
     "C_beta": (0.0, 0.05),
 }
-
-
-def specs(frozen: tuple[str, ...] = ()) -> list[ParamSpec]:
-    """Specs of every estimated parameter, with ``frozen`` ones kept at the prior."""
-    return [ParamSpec(n, *BOUNDS[n], frozen=n in frozen) for n in ESTIMATED]

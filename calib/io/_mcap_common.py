@@ -18,7 +18,6 @@ from typing import Literal
 import numpy as np
 import pandas as pd
 from mcap.exceptions import McapError
-from mcap.reader import McapReader
 from mcap.well_known import SchemaEncoding
 from mcap.writer import CompressionType
 
@@ -106,15 +105,6 @@ def mcap_errors(path: Path) -> Iterator[None]:
         raise LogError(
             path, "file", f"corrupt or truncated MCAP ({type(exc).__name__}: {exc})"
         ) from exc
-
-
-def read_metadata(reader: McapReader) -> dict[str, str]:
-    """Merge every metadata record named :data:`METADATA_NAME` (later ones win)."""
-    out: dict[str, str] = {}
-    for record in reader.iter_metadata():
-        if record.name == METADATA_NAME:
-            out.update(record.metadata)
-    return out
 
 
 def string_map(metadata: dict[str, str]) -> dict[str, str]:
