@@ -56,3 +56,23 @@ def test_hac_reduces_to_ols_for_white_residuals():
     hac = hac_covariance(jac, r, lags=0)
     # same estimator up to sampling of r^2 (20k samples: ~2 % on the diagonal)
     np.testing.assert_allclose(np.diag(hac), np.diag(ols), rtol=0.05)
+
+
+def test_diagnostics_for_the_report(fitted):
+    d = fitted.diagnostics_
+    n_lags = len(d["residual_acf"]) - 1
+    assert d["residual_acf"][0] == 1.0 and n_lags > 5
+    assert len(d["input_ccf"]["tau_u"]) == 2 * n_lags + 1
+    # the band is that of a white sequence of the samples used
+    assert abs(d["band_99"] - 2.5758 / np.sqrt(d["samples_used"])) < 1e-3
+    # filtered residuals are correlated at lag 1 beyond the white band (that is why the
+    # covariance is HAC); a correct fit leaves them uncorrelated with the inputs at lag 0
+    assert d["residual_acf"][1] > d["band_99"]
+    assert abs(d["input_ccf"]["tau_u"][n_lags]) < 0.2
+
+
+def test_cross_validation_on_held_out_samples(fitted):
+    cv = fitted.diagnostics_["cross_validation"]
+    assert cv["held_out"] > 0.25 * (cv["held_out"] + cv["trained_on"])
+    # ideal sensors: the model fitted on 70 % predicts the rest almost as well (fit 99 %)
+    assert cv["fit_percent"] > 90.0

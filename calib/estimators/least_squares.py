@@ -24,10 +24,18 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 from calib.estimators.derivatives import TRUNCATE, differentiate, filt, noise_gain
+from calib.estimators.diagnostics import (
+    autocorrelation,
+    band_99,
+    cross_correlation,
+    fit_percent,
+)
 from calib.estimators.equation import Samples, contact_ok, terms
 from calib.estimators.parameters import BOUNDS, ESTIMATED
 from calib.io.run import Run
 from calib.model.params import PlantParams
+
+ACF_LAGS = 25  # lags (in used samples) of the residual correlation diagnostics
 
 #: the Stribeck curve's parameters: seen only in slow motion
 STRIBECK = {"mu_s_alpha", "mu_s_beta", "epsilon"}
@@ -102,6 +110,8 @@ class LeastSquaresEstimator:
         stribeck_speed: link speed (rad/s) above which friction is mu_d to 0.5 %
             of ``mu_s - mu_d`` (5.3 epsilon cos(gamma) of worm speed, Table 1).
         frozen: parameters kept at their prior from the start.
+        cross_validate: also fit on the first 70 % of the samples and report the
+            fit % on the rest (``diagnostics_["cross_validation"]``).
     """
 
     sigma_s: float = 0.03
@@ -111,6 +121,7 @@ class LeastSquaresEstimator:
     max_rel_std: float = 0.25
     stribeck_speed: float = 0.011
     frozen: tuple[str, ...] = ()
+    cross_validate: bool = True
 
     params_: dict[str, float] = field(init=False, default_factory=dict)
     std_: dict[str, float] = field(init=False, default_factory=dict)
@@ -258,7 +269,24 @@ class LeastSquaresEstimator:
                         estimate = estimate.with_values(**{other: getattr(prior, other)})
                 prep = prep.take(np.abs(prep.samples.theta_dot) >= self.stribeck_speed)
         self._store(estimate, prior, cov, names, std, frozen, prep, mask, resid_var, sol)
+        if self.cross_validate:
+            self.diagnostics_["cross_validation"] = self._cross_validate(prep, prior, frozen)
         return self
+
+    def _cross_validate(self, prep: _Prepared, prior: PlantParams, frozen: set[str]) -> dict:
+        """Fit on the first 70 % of the samples (in time), predict the last 30 %."""
+        order = np.lexsort((prep.t, prep.run_index))
+        cut = np.zeros(len(prep.samples), dtype=bool)
+        cut[order[: int(0.7 * order.size)]] = True
+        train, test = prep.take(cut), prep.take(~cut)
+        free = [n for n in ESTIMATED if n not in frozen]
+        if len(test.samples) < 10 or len(train.samples) < 10 * max(len(free), 1):
+            return {"fit_percent": None, "why": "too few samples to hold some out"}
+        est = self._solve(prior, prior, free, train)[0]
+        tt = terms(est, test.samples)
+        pred = tt["J_T"] * test.samples.theta_ddot + tt["C_T"] * test.samples.theta_dot
+        return {"fit_percent": fit_percent(tt["rhs"], pred), "held_out": len(test.samples),
+                "trained_on": len(train.samples)}  # fmt: skip
 
     def _solve(self, start: PlantParams, prior: PlantParams, free: list[str], prep: _Prepared):
         names = [f"dmu_{n[5:]}" if n.startswith("mu_s_") else n for n in free]
@@ -295,8 +323,8 @@ class LeastSquaresEstimator:
             r_all = terms(est, allx)["residual"] / self._sigma(est, prep, terms(est, allx))
             spread = 1.4826 * np.median(np.abs(r_all[mask]))
             new_mask = contact_ok(est, allx) & (np.abs(r_all) < 4.0 * spread)
-            if np.array_equal(new_mask, mask):
-                break
+            if np.array_equal(new_mask, mask) or _outer == 2:
+                break  # ``mask`` stays the one ``sol`` was fitted on
             mask = new_mask
         dof = max(sol.fun.size - len(names), 1)
         resid_var = float(sol.fun @ sol.fun / dof)
@@ -352,6 +380,14 @@ class LeastSquaresEstimator:
                 "theta_ddot": prep.sigma_a,
             },
             "fit_percent": fit_percent(y, pred),
+            # whiteness of the weighted residuals and their independence of the inputs,
+            # in time order, with the 99 % band of a white sequence of that length
+            "residual_acf": autocorrelation(sol.fun, ACF_LAGS).tolist(),
+            "input_ccf": {
+                "tau_u": cross_correlation(sol.fun, x.tau_u, ACF_LAGS).tolist(),
+                "theta_dot": cross_correlation(sol.fun, x.theta_dot, ACF_LAGS).tolist(),
+            },
+            "band_99": band_99(sol.fun.size),
             "optimizer": {
                 "status": int(sol.status),
                 "nfev": int(sol.nfev),
@@ -394,9 +430,3 @@ def integrated_autocorrelation(r: NDArray[np.float64], max_lag: int = 200) -> fl
             break
         tau += 2.0 * rho
     return tau
-
-
-def fit_percent(measured: NDArray, predicted: NDArray) -> float:
-    """100 (1 - NRMSE): 100 * (1 - ||y - yhat|| / ||y - mean(y)||)."""
-    den = np.linalg.norm(measured - np.mean(measured))
-    return float(100.0 * (1.0 - np.linalg.norm(measured - predicted) / den)) if den > 0 else 0.0
