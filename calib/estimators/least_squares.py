@@ -372,7 +372,7 @@ class LeastSquaresEstimator:
             "samples_case_I_rejected": int((~mask).sum()),
             "residual_rms_Nm": float(np.sqrt(np.mean(tt["residual"] ** 2))),
             "weighted_residual_var": resid_var,
-            "residual_correlation_samples": float(getattr(self, "_tau", 1.0)),
+            "residual_correlation_samples": float(self._tau),
             "noise": {
                 "tau_u": prep.sigma_u,
                 "tau_m": prep.sigma_m,
