@@ -1,10 +1,10 @@
-"""Least-squares estimator (work in progress, issue 4): what already holds.
+"""Least-squares estimator on simulated worn-joint logs with known truth.
 
-On a simulated worn joint with ideal sensors and no backlash the equation-error
-fit meets the issue's tolerances for every parameter. Not yet: the same with
-quantized encoders (the dampings come out 15-25 % low), and intervals that
-cover the truth at 3 sigma (the errors left are model bias, not noise): see the
-issue 4 note.
+Ideal sensors: every parameter meets the issue's tolerances. The rig's quantized
+sensors: mu_d and the worm inertias meet them, the Stribeck curve is reported not
+identified (and stays at the prior), and the quantization check adds the
+systematic std. Still open (issue 4 note): dampings 10 to 25 % low on quantized
+logs, within about 3 of the reported std.
 """
 
 from __future__ import annotations
@@ -76,3 +76,42 @@ def test_cross_validation_on_held_out_samples(fitted):
     assert cv["held_out"] > 0.25 * (cv["held_out"] + cv["trained_on"])
     # ideal sensors: the model fitted on 70 % predicts the rest almost as well (fit 99 %)
     assert cv["fit_percent"] > 90.0
+
+
+@pytest.fixture(scope="module")
+def quantized():
+    """The rig's sensors: 2000-count worm encoders, 12-bit torques with noise."""
+    res = simulate(WORN, ParameterFile(), excitation(90.0, 5), 90.0, SimConfig(), seed=5)
+    return LeastSquaresEstimator().fit([res.run], PlantParams())
+
+
+def test_quantized_sensors_friction_and_inertia(quantized):
+    p, sd = quantized.params_, quantized.std_
+    for name in ("mu_d_alpha", "mu_d_beta", "J_alpha", "J_beta"):
+        tol = next(v for k, v in TOLERANCE.items() if name.startswith(k))
+        assert quantized.identified_[name], quantized.reasons_.get(name)
+        assert abs(p[name] / getattr(WORN, name) - 1) < tol, name
+    # the Stribeck curve is not resolved through 2000-count encoders in stick-slip: it
+    # must be reported so, and stay at the prior, not come back as a wrong number
+    for name in ("mu_s_alpha", "epsilon"):
+        assert not quantized.identified_[name]
+        assert p[name] == getattr(PlantParams(), name)
+    # the inertias hold within 3 std once the quantization's systematic part is in
+    for name in ("J_alpha", "J_beta"):
+        assert abs(p[name] - getattr(WORN, name)) < 3 * sd[name], name
+
+
+def test_quantization_check_adds_a_systematic_std(quantized):
+    q = quantized.diagnostics_["quantization"]
+    assert q["applied"]
+    for name in ("C_alpha", "C_beta"):
+        # coarser counts attenuate the damping (errors in the regressors): positive shift
+        assert q["shift_at_twice_the_count"][name] > 0, name
+        # reported std = statistical (+) systematic, so at least the systematic part
+        assert quantized.std_[name] >= q["systematic_std"][name] > 0
+    cov = dict(zip(quantized.cov_names_, np.sqrt(np.diag(quantized.cov_)), strict=True))
+    assert abs(cov["C_alpha"] / quantized.std_["C_alpha"] - 1) < 1e-9
+
+
+def test_ideal_log_has_nothing_to_coarsen(fitted):
+    assert fitted.diagnostics_["quantization"]["applied"] is False

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import typer
 
+from calib.cli.estimate import estimate_command
 from calib.cli.inspect import inspect_command
 from calib.cli.simulate import simulate_command
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__)
 app.command("inspect")(inspect_command)
 app.command("simulate")(simulate_command)
+app.command("estimate")(estimate_command)
 
 
 @app.callback()

@@ -15,6 +15,7 @@ identified, frozen at its prior value, and the fit is repeated without it.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -32,6 +33,7 @@ from calib.estimators.diagnostics import (
 )
 from calib.estimators.equation import Samples, contact_ok, terms
 from calib.estimators.parameters import BOUNDS, ESTIMATED
+from calib.estimators.quantization import coarsen
 from calib.io.run import Run
 from calib.model.params import PlantParams
 
@@ -112,6 +114,9 @@ class LeastSquaresEstimator:
         frozen: parameters kept at their prior from the start.
         cross_validate: also fit on the first 70 % of the samples and report the
             fit % on the rest (``diagnostics_["cross_validation"]``).
+        quantization_check: refit with the encoders at twice their count, correct
+            the estimate for the quantization bias and add its systematic std
+            (calib/estimators/quantization.py).
     """
 
     sigma_s: float = 0.03
@@ -122,6 +127,7 @@ class LeastSquaresEstimator:
     stribeck_speed: float = 0.011
     frozen: tuple[str, ...] = ()
     cross_validate: bool = True
+    quantization_check: bool = True
 
     params_: dict[str, float] = field(init=False, default_factory=dict)
     std_: dict[str, float] = field(init=False, default_factory=dict)
@@ -224,6 +230,11 @@ class LeastSquaresEstimator:
                 frozen.add(n)
                 self.reasons_[n] = "single-worm rig: no beta worm"
         estimate = prior
+        if frozen & STRIBECK:  # a Stribeck curve from the prior: fast samples only (below)
+            for n in STRIBECK - frozen:
+                self.reasons_[n] = "left at the prior with the rest of the Stribeck curve"
+            frozen |= STRIBECK
+            prep = prep.take(np.abs(prep.samples.theta_dot) >= self.stribeck_speed)
         for _round in range(4):
             free = [n for n in ESTIMATED if n not in frozen]
             result = self._solve(estimate, prior, free, prep)
@@ -269,9 +280,45 @@ class LeastSquaresEstimator:
                         estimate = estimate.with_values(**{other: getattr(prior, other)})
                 prep = prep.take(np.abs(prep.samples.theta_dot) >= self.stribeck_speed)
         self._store(estimate, prior, cov, names, std, frozen, prep, mask, resid_var, sol)
+        if self.quantization_check:
+            self._quantization_bias(runs, prior, frozen)
         if self.cross_validate:
             self.diagnostics_["cross_validation"] = self._cross_validate(prep, prior, frozen)
         return self
+
+    def _quantization_bias(self, runs: Sequence[Run], prior: PlantParams,
+                           frozen: set[str]) -> None:  # fmt: skip
+        """Correct the identified parameters for encoder quantization (module docs)."""
+        coarse = [coarsen(r) for r in runs]
+        if not any(q for _, q in coarse):
+            self.diagnostics_["quantization"] = {"applied": False, "why": "no quantized encoder"}
+            return
+        ref = dataclasses.replace(self, quantization_check=False, cross_validate=False,
+                                  frozen=tuple(sorted(frozen)))  # fmt: skip
+        other = ref.fit([r for r, _ in coarse], prior)
+        shift, systematic = {}, {}
+        for n in ESTIMATED:
+            if not self.identified_[n]:
+                continue
+            if not other.identified_[n]:  # coarser counts lost it: it rests on resolution
+                shift[n] = None
+                continue
+            d = self.params_[n] - other.params_[n]
+            lo, hi = BOUNDS[n]
+            self.params_[n] = float(np.clip(self.params_[n] + d / 3.0, lo, hi))
+            systematic[n] = 0.5 * abs(d)
+            self.std_[n] = float(np.hypot(self.std_[n], systematic[n]))
+            shift[n] = d
+        if self.cov_ is not None:
+            for k, n in enumerate(self.cov_names_):
+                if n in systematic:  # the systematic part is not correlated with the rest
+                    self.cov_[k, k] += systematic[n] ** 2
+        self.diagnostics_["quantization"] = {
+            "applied": True,
+            "shift_at_twice_the_count": shift,
+            "correction": {n: (d / 3.0 if d is not None else None) for n, d in shift.items()},
+            "systematic_std": systematic,
+        }
 
     def _cross_validate(self, prep: _Prepared, prior: PlantParams, frozen: set[str]) -> dict:
         """Fit on the first 70 % of the samples (in time), predict the last 30 %."""

@@ -1,0 +1,64 @@
+"""``calib estimate``: friction, inertia and damping from logs, with uncertainty."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from calib.cli.inspect import EXIT_BAD_INPUT, EXIT_SOME_SKIPPED
+from calib.cli.simulate import DEFAULT_PARAMS
+from calib.estimators.api import ESTIMATORS, estimate
+from calib.io.errors import LogError
+from calib.io.load import load_runs
+from calib.model.params import ParameterFileError, load_params
+
+
+def _text(result: dict[str, Any]) -> str:
+    lines = [f"{'parameter':<12} {'value':>12} {'std':>10}  identified"]
+    for n, v in result["params"].items():
+        sd = result["std"].get(n)
+        ok = result["identified"][n]
+        sd_text = f"{sd:10.3g}" if sd is not None else " " * 10
+        why = "" if ok else f"  ({result['reasons'].get(n, '')})"
+        lines.append(f"{n:<12} {v:12.6g} {sd_text}  {'yes' if ok else 'no'}{why}")
+    ls = result["diagnostics"].get("ls")
+    if ls:
+        lines.append(f"fit {ls['fit_percent']:.1f} % on {ls['samples_used']} samples")
+    return "\n".join(lines)
+
+
+def estimate_command(
+    logs: Annotated[list[Path], typer.Argument(help="motion logs")],
+    map: Annotated[Path | None, typer.Option("--map", help="mapping file (YAML)")] = None,
+    prior: Annotated[Path, typer.Option(help="prior parameter file")] = DEFAULT_PARAMS,
+    estimator: Annotated[str, typer.Option(help="ls, ekf or both")] = "ls",
+    as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
+) -> None:
+    """Estimate friction, inertia and damping with std, identified flags and diagnostics."""
+    if estimator not in ESTIMATORS:
+        typer.echo(f"error: --estimator must be one of {', '.join(ESTIMATORS)}", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT)
+    try:
+        plant = load_params(prior, node=None).plant
+        loaded = load_runs(logs, map)
+    except (ParameterFileError, LogError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT) from None
+    for skipped in loaded.skipped:
+        typer.echo(f"skipped: {skipped}", err=True)
+    if not loaded.runs:
+        raise typer.Exit(EXIT_BAD_INPUT)
+    try:
+        result = estimate(loaded.runs, plant, estimator)
+    except ValueError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT) from None
+    if as_json:
+        typer.echo(json.dumps(result, indent=2))
+    else:
+        typer.echo(_text(result))
+    if loaded.skipped:
+        raise typer.Exit(EXIT_SOME_SKIPPED)
