@@ -55,3 +55,22 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     with atomic_output(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
+
+
+def numbered_copy(path: str | os.PathLike[str]) -> Path | None:
+    """Copy ``path`` to ``<stem>.<n><ext>`` beside it (next free n), atomically.
+
+    Used before a parameter file is replaced, so the previous one is kept
+    (DATA.md). Returns the copy, or None if ``path`` does not exist.
+    """
+    src = Path(path)
+    if not src.exists():
+        return None
+    ext = _suffix(src.name) or src.suffix
+    stem = src.name[: len(src.name) - len(ext)] if ext else src.name
+    n = 1
+    while (dst := src.with_name(f"{stem}.{n}{ext}")).exists():
+        n += 1
+    with atomic_output(dst) as tmp:
+        tmp.write_bytes(src.read_bytes())
+    return dst

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import typer
 
+from calib.cli.calibrate import calibrate_command, validate_command
 from calib.cli.estimate import estimate_command
 from calib.cli.inspect import inspect_command
 from calib.cli.simulate import simulate_command
@@ -12,6 +13,8 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__)
 app.command("inspect")(inspect_command)
 app.command("simulate")(simulate_command)
 app.command("estimate")(estimate_command)
+app.command("calibrate")(calibrate_command)
+app.command("validate")(validate_command)
 
 
 @app.callback()

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from calib.estimators.ekf import DriftEKF
+from calib.estimators.ekf import TRACKED, DriftEKF
 from calib.estimators.least_squares import LeastSquaresEstimator
 from calib.estimators.parameters import ESTIMATED
 from calib.io.run import Run
@@ -36,6 +36,8 @@ def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls") -> 
         "identified": dict.fromkeys(ESTIMATED, False),
         "reasons": {},
         "diagnostics": {},
+        "cov": None,  # covariance of the identified parameters, over cov_names
+        "cov_names": [],
     }
     if estimator in ("ls", "both"):
         ls = LeastSquaresEstimator().fit(runs, prior)
@@ -44,6 +46,10 @@ def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls") -> 
         out["identified"] = dict(ls.identified_)
         out["reasons"] = dict(ls.reasons_)
         out["diagnostics"]["ls"] = ls.diagnostics_
+        keep = [k for k, n in enumerate(ls.cov_names_) if ls.identified_.get(n)]
+        if ls.cov_ is not None and keep:
+            out["cov"] = ls.cov_[np.ix_(keep, keep)].tolist()
+            out["cov_names"] = [ls.cov_names_[k] for k in keep]
     if estimator in ("ekf", "both"):
         ekf = DriftEKF().fit(runs, prior)
         ekf_summary = {
@@ -63,6 +69,10 @@ def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls") -> 
                     out["identified"][n] = True
                 else:
                     out["reasons"][n] = ekf.reasons_[n]
+            keep = [k for k, n in enumerate(TRACKED) if ekf.identified_.get(n)]
+            if ekf.cov_ is not None and keep:
+                out["cov"] = ekf.cov_[np.ix_(keep, keep)].tolist()
+                out["cov_names"] = [TRACKED[k] for k in keep]
             for n in ESTIMATED:
                 if not out["identified"][n]:
                     out["reasons"].setdefault(n, "not estimated by the EKF (use ls or both)")

@@ -1,0 +1,159 @@
+"""``calib calibrate`` and ``calib validate``: thin layers over calib.jobs / calib.validation."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+
+from calib.cli.inspect import EXIT_BAD_INPUT
+from calib.cli.progress import progress_bar
+from calib.cli.simulate import DEFAULT_PARAMS
+from calib.estimators.api import ESTIMATORS
+from calib.io.errors import LogError
+from calib.io.load import load_runs
+from calib.jobs.calibrate import CalibrationInputError, CalibrationResult, calibrate
+from calib.model.params import ParameterFileError, load_params
+from calib.validation.closed_loop import ValidationResult, validate
+
+EXIT_VALIDATION_FAILED = 1
+
+
+def _fmt(x: float | None, unit: str = "") -> str:
+    return "-" if x is None else f"{x:.3g}{unit}"
+
+
+def _validation_text(v: ValidationResult) -> list[str]:
+    lines = [
+        f"validation: {'PASSED' if v.passed else 'FAILED'} ({v.draws} draws x "
+        f"{len(v.inputs)} inputs: {', '.join(v.inputs)})",
+        f"  max tracking error  new {_fmt(v.max_tracking_error_rad, ' rad')}"
+        f"  old {_fmt(v.old_max_tracking_error_rad, ' rad')}  (criterion {v.criterion_rad:g})",
+        f"  rms tracking error  new {_fmt(v.rms_tracking_error_rad, ' rad')}"
+        f"  old {_fmt(v.old_rms_tracking_error_rad, ' rad')}",
+        f"  prediction fit (held-out theta)  new {_fmt(v.fit_percent, ' %')}"
+        f"  old {_fmt(v.old_fit_percent, ' %')}",
+    ]
+    lines += [f"  violation: {x}" for x in v.violations[:10]]
+    if len(v.violations) > 10:
+        lines.append(f"  ... {len(v.violations) - 10} more")
+    return lines
+
+
+def _text(r: CalibrationResult) -> str:
+    lines = [f"{'parameter':<22} {'old':>12} {'new':>12} {'std':>10}  updated"]
+    old, new = r.current.plant, r.candidate.plant
+    for n, value in new.as_dict().items():
+        if n in r.updated or n in r.reasons or n in r.std:
+            sd = r.std.get(n)
+            mark = "yes" if n in r.updated else f"no ({r.reasons[n]})" if n in r.reasons else "no"
+            lines.append(f"{n:<22} {getattr(old, n):12.6g} {value:12.6g} "
+                         f"{_fmt(sd):>10}  {mark}")  # fmt: skip
+    if r.validation is not None:
+        lines += _validation_text(r.validation)
+    lines.append(r.message)
+    return "\n".join(lines)
+
+
+def calibrate_command(
+    logs: Annotated[list[Path], typer.Argument(help="motion logs (CSV, MCAP, rosbag2)")],
+    out: Annotated[Path, typer.Option("--out", help="new parameter file (YAML)")],
+    params: Annotated[Path, typer.Option(help="current parameter file")] = DEFAULT_PARAMS,
+    map: Annotated[Path | None, typer.Option("--map", help="mapping file (YAML)")] = None,
+    estimator: Annotated[str, typer.Option(help="ls, ekf or both")] = "ls",
+    backlash: Annotated[Path | None, typer.Option(help="backlash test log")] = None,
+    static: Annotated[Path | None, typer.Option(help="static deflection test log")] = None,
+    report: Annotated[Path | None, typer.Option(help="write a report here")] = None,
+    draws: Annotated[int, typer.Option(help="validation plants drawn")] = 20,
+    as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
+    force: Annotated[bool, typer.Option(help="write even if validation fails")] = False,
+    seed: Annotated[int, typer.Option(help="seed of draws and sensor noise")] = 0,
+    quiet: Annotated[bool, typer.Option("--quiet", help="no progress bars")] = False,
+) -> None:
+    """Estimate, validate in closed loop, and write an updated parameter file."""
+    if estimator not in ESTIMATORS:
+        typer.echo(f"error: --estimator must be one of {', '.join(ESTIMATORS)}", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT)
+    if draws < 1:
+        typer.echo("error: --draws must be >= 1", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT)
+    try:
+        with progress_bar(quiet) as bar:
+            r = calibrate(logs, out, params, map, estimator, backlash, static, draws, seed,
+                          force, bar)  # fmt: skip
+    except CalibrationInputError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT) from None
+    if report is not None:
+        _write_report(r, report)
+    if as_json:
+        typer.echo(json.dumps(r.as_dict(), indent=2))
+    else:
+        typer.echo(_text(r))
+    if r.status == "nothing_identified":
+        typer.echo(r.message, err=True)
+    if r.status == "validation_failed":
+        typer.echo(f"error: {r.message}", err=True)
+        raise typer.Exit(EXIT_VALIDATION_FAILED)
+    if r.status == "forced":
+        raise typer.Exit(EXIT_VALIDATION_FAILED)
+
+
+def _write_report(r: CalibrationResult, path: Path) -> None:
+    try:
+        from calib.report import write_calibration_report
+    except ImportError:  # the report arrives with its issue
+        typer.echo("warning: reports are not available yet", err=True)
+        return
+    write_calibration_report(r, path)
+
+
+def _diag_cov(pf, names: list[str]) -> tuple[np.ndarray | None, list[str]]:
+    std = (pf.calibration or {}).get("std") or {}
+    keep = [n for n in names if n in std and std[n] is not None]
+    if not keep:
+        return None, []
+    return np.diag([float(std[n]) ** 2 for n in keep]), keep
+
+
+def validate_command(
+    params: Annotated[Path, typer.Argument(help="parameter file to validate")],
+    plant: Annotated[Path | None, typer.Option(help="true plant to simulate")] = None,
+    log: Annotated[list[Path] | None, typer.Option("--log", help="log to replay")] = None,
+    current: Annotated[Path | None, typer.Option(help="file to compare with")] = None,
+    map: Annotated[Path | None, typer.Option("--map", help="mapping file (YAML)")] = None,
+    draws: Annotated[int, typer.Option(help="plants drawn")] = 20,
+    as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
+    seed: Annotated[int, typer.Option(help="seed of draws and sensor noise")] = 0,
+    quiet: Annotated[bool, typer.Option("--quiet", help="no progress bars")] = False,
+) -> None:
+    """Closed-loop validation of a parameter file on its own (see calibrate)."""
+    try:
+        pf = load_params(params, node=None)
+        truth = load_params(plant, node=None).plant if plant is not None else pf.plant
+        cur = load_params(current, node=None) if current is not None else None
+        loaded = load_runs(log or [], map)
+    except (ParameterFileError, LogError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT) from None
+    if loaded.skipped:
+        typer.echo(f"error: {loaded.skipped[0]}", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT)
+    if draws < 1:
+        typer.echo("error: --draws must be >= 1", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT)
+    # without a truth file, the plant is drawn from the file's own calibration.std
+    cov, names = (None, []) if plant is not None else _diag_cov(pf, list(pf.plant.as_dict()))
+    with progress_bar(quiet) as bar:
+        v = validate(pf, truth, cov, names, loaded.runs, cur, draws, seed,
+                     progress=(lambda d, t: bar("validating", d, t)) if bar else None)  # fmt: skip
+    result: dict[str, Any] = v.as_dict()
+    if as_json:
+        typer.echo(json.dumps(result, indent=2))
+    else:
+        typer.echo("\n".join(_validation_text(v)))
+    if not v.passed:
+        raise typer.Exit(EXIT_VALIDATION_FAILED)

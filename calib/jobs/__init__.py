@@ -1,0 +1,1 @@
+"""Jobs built from the pipeline: calibrate (one batch of logs), recalibrate (a folder)."""

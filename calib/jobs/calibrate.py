@@ -1,0 +1,286 @@
+"""``calibrate``: logs -> estimates -> measurements -> parameter file -> validation.
+
+The library function behind ``calib calibrate`` (and the scheduled job): it
+reads the logs, runs the estimator, takes backlash and end-float from the test
+logs if given, builds the candidate parameter file (only identified parameters
+change), validates it in closed loop against the current file, and writes it
+atomically only if validation passed (or ``force``). An existing file at ``out``
+is kept as a numbered copy before it is replaced.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from calib import __version__
+from calib.atomic import atomic_output, numbered_copy
+from calib.estimators.api import estimate
+from calib.io.errors import LogError
+from calib.io.load import load_runs
+from calib.io.mapping import Mapping, load_mapping
+from calib.io.run import Run
+from calib.model.params import ParameterFile, dump_params, load_params
+from calib.validation.closed_loop import ValidationResult, validate
+
+#: relative change below which an identified value is "the same" (not in ``updated``)
+SAME = 1e-9
+
+Progress = Callable[[str, int, int], None]
+
+
+class CalibrationInputError(ValueError):
+    """Bad input to calibrate (a log, the parameter file, a measurement log). One line."""
+
+
+@dataclass
+class CalibrationResult:
+    """Everything ``calibrate`` decided; ``as_dict`` is the CLI's ``--json`` object."""
+
+    candidate: ParameterFile
+    current: ParameterFile
+    updated: list[str]
+    std: dict[str, float]
+    reasons: dict[str, str]
+    estimates: dict[str, Any]
+    measurements: dict[str, Any]
+    validation: ValidationResult | None
+    out: Path | None  # where the file was written (None: not written)
+    previous_copy: Path | None = None
+    status: str = "written"  # written | forced | validation_failed | nothing_identified
+    message: str = ""
+    logs: list[str] = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        return self.validation is not None and self.validation.passed
+
+    def as_dict(self) -> dict[str, Any]:
+        v = self.validation
+        return {
+            "params": self.candidate.plant.as_dict(),
+            "std": self.std,
+            "updated": self.updated,
+            "not_identified": self.reasons,
+            "validation": None
+            if v is None
+            else {
+                "passed": v.passed,
+                "max_tracking_error_rad": v.max_tracking_error_rad,
+                "old_max_tracking_error_rad": v.old_max_tracking_error_rad,
+                "fit_percent": v.fit_percent,
+                "old_fit_percent": v.old_fit_percent,
+                "rms_tracking_error_rad": v.rms_tracking_error_rad,
+                "old_rms_tracking_error_rad": v.old_rms_tracking_error_rad,
+                "violations": v.violations,
+                "old_violations": v.old_violations,
+                "draws": v.draws,
+                "inputs": v.inputs,
+                "per_input": v.per_input,
+            },
+            "measurements": self.measurements,
+            "out": None if self.out is None else str(self.out),
+            "previous_copy": None if self.previous_copy is None else str(self.previous_copy),
+            "status": self.status,
+            "message": self.message,
+            "logs": self.logs,
+        }
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _read_one(path: Path, mapping: Mapping) -> Run:
+    loaded = load_runs([path], mapping)
+    if loaded.skipped:
+        raise CalibrationInputError(str(loaded.skipped[0]))
+    return loaded.runs[0]
+
+
+def measure(backlash_log: Path | None, static_log: Path | None, mapping: Mapping,
+            current: ParameterFile, lever_m: float | None = None) -> dict[str, Any]:  # fmt: skip
+    """Backlash and end-float/flexibility from test logs (calib.measure), as dicts."""
+    out: dict[str, Any] = {}
+    if backlash_log is not None:
+        from calib.measure.backlash import measure_backlash
+
+        run = _read_one(backlash_log, mapping)
+        try:
+            out["backlash"] = measure_backlash(run, current.plant).as_dict()
+        except LogError as exc:
+            raise CalibrationInputError(str(exc)) from None
+        out["backlash"]["log"] = str(backlash_log)
+    if static_log is not None:
+        from calib.measure.static import measure_static
+
+        run = _read_one(static_log, mapping)
+        lever = lever_m if lever_m is not None else float(run.metadata.get("lever_m", 0.4))
+        try:
+            out["static"] = measure_static(run, lever).as_dict()
+        except LogError as exc:
+            raise CalibrationInputError(str(exc)) from None
+        out["static"]["log"] = str(static_log)
+    return out
+
+
+def _measured_values(measurements: dict[str, Any]) -> tuple[dict[str, float], dict[str, float]]:
+    values, std = {}, {}
+    if "backlash" in measurements:
+        values["backlash"] = float(measurements["backlash"]["backlash"])
+        std["backlash"] = float(measurements["backlash"]["backlash_std"])
+    if "static" in measurements:
+        s = measurements["static"]
+        for key in ("end_float_compliance", "link_compliance"):
+            values[key] = float(s[key])
+            if f"{key}_std" in s:
+                std[key] = float(s[f"{key}_std"])
+    return values, std
+
+
+def _stribeck_consistency(current: ParameterFile, values: dict[str, float],
+                          identified: dict[str, bool]) -> dict[str, float]:  # fmt: skip
+    """mu_s for worms whose mu_d moved past an unidentified mu_s (prior ratio kept)."""
+    out = {}
+    for worm in ("alpha", "beta"):
+        s, d = f"mu_s_{worm}", f"mu_d_{worm}"
+        if identified.get(s) or d not in values:
+            continue
+        if getattr(current.plant, s) < values[d]:
+            ratio = getattr(current.plant, s) / getattr(current.plant, d)
+            out[s] = float(values[d] * max(ratio, 1.0))
+    return out
+
+
+def calibrate(logs: Sequence[str | Path], out: str | Path,
+              params: str | Path, mapping: str | Path | Mapping | None = None,
+              estimator: str = "ls", backlash_log: str | Path | None = None,
+              static_log: str | Path | None = None, draws: int = 20, seed: int = 0,
+              force: bool = False, progress: Progress | None = None,
+              now: datetime | None = None) -> CalibrationResult:  # fmt: skip
+    """Calibrate from ``logs`` starting at the parameter file ``params``; write ``out``.
+
+    Raises:
+        CalibrationInputError: a bad log, parameter file or test log (nothing is
+            written and an existing ``out`` is untouched).
+    """
+    from calib.model.params import ParameterFileError
+
+    def step(name: str, done: int = 0, total: int = 1) -> None:
+        if progress is not None:
+            progress(name, done, total)
+
+    out = Path(out)
+    try:
+        current = load_params(params, node=None)
+    except ParameterFileError as exc:
+        raise CalibrationInputError(str(exc)) from None
+    try:
+        mp = mapping if isinstance(mapping, Mapping) else load_mapping(mapping)
+    except LogError as exc:
+        raise CalibrationInputError(str(exc)) from None
+    step("reading logs")
+    paths = [Path(p) for p in logs]
+    loaded = load_runs(paths, mp)
+    if loaded.skipped:
+        raise CalibrationInputError(str(loaded.skipped[0]))
+    if not loaded.runs:
+        raise CalibrationInputError("no logs given")
+    runs = loaded.runs
+    measurements = measure(
+        Path(backlash_log) if backlash_log else None,
+        Path(static_log) if static_log else None,
+        mp,
+        current,
+    )
+    step("estimating")
+    try:
+        est = estimate(runs, current.plant, estimator)
+    except ValueError as exc:
+        raise CalibrationInputError(f"{paths[0]}: {exc}") from None
+    identified = [n for n, ok in est["identified"].items() if ok]
+    values = {n: float(est["params"][n]) for n in identified}
+    std = {n: float(est["std"][n]) for n in identified if est["std"][n] is not None}
+    derived = _stribeck_consistency(current, values, est["identified"])
+    values.update(derived)
+    mvalues, mstd = _measured_values(measurements)
+    values.update(mvalues)
+    std.update(mstd)
+    plant = current.plant.with_values(**values)
+    updated = [n for n, v in values.items()
+               if abs(v - getattr(current.plant, n)) > SAME * max(abs(v), 1e-30)]  # fmt: skip
+    reasons = {n: r for n, r in est["reasons"].items() if not est["identified"].get(n)}
+    for n in derived:
+        reasons[n] = (f"{reasons.get(n, 'not identified')}; scaled with the new mu_d at the "
+                      "prior mu_s/mu_d ratio (mu_s below mu_d is not physical)")  # fmt: skip
+    logs_text = [str(p) for p in paths]
+    result = CalibrationResult(
+        candidate=current, current=current, updated=updated, std=std, reasons=reasons,
+        estimates=est, measurements=measurements, validation=None, out=None, logs=logs_text,
+    )  # fmt: skip
+    if not identified and not mvalues:
+        result.status = "nothing_identified"
+        why = "; ".join(f"{n}: {r}" for n, r in reasons.items())
+        result.message = f"no parameter could be identified from the logs, nothing changed ({why})"
+        return result
+    cov = np.asarray(est["cov"]) if est.get("cov") is not None else None
+    step("validating", 0, 1)
+    v = validate(
+        dataclasses.replace(current, plant=plant), plant, cov, est.get("cov_names", []),
+        logs=runs, current=current, draws=draws, seed=seed,
+        progress=(lambda d, t: step("validating", d, t)),
+    )  # fmt: skip
+    stamp = (now or datetime.now(UTC)).strftime("%Y-%m-%dT%H:%M:%SZ")
+    calibration = {
+        "created": stamp,
+        "tool_version": __version__,
+        "estimator": estimator,
+        "logs": logs_text,
+        "logs_sha256": [_sha256(p) for p in paths],
+        "previous_params": str(params),
+        "std": std,
+        "updated": updated,
+        "not_identified": reasons,
+        "validation": {
+            "passed": v.passed,
+            "max_tracking_error_rad": v.max_tracking_error_rad,
+            "old_max_tracking_error_rad": v.old_max_tracking_error_rad,
+            "fit_percent": v.fit_percent,
+            "old_fit_percent": v.old_fit_percent,
+            "rms_tracking_error_rad": v.rms_tracking_error_rad,
+            "old_rms_tracking_error_rad": v.old_rms_tracking_error_rad,
+            "draws": v.draws,
+            "inputs": v.inputs,
+            "violations": v.violations[:20],
+        },
+    }
+    for kind, m in measurements.items():
+        calibration[f"{kind}_log"] = m["log"]
+        calibration[f"{kind}_log_sha256"] = _sha256(Path(m["log"]))
+    candidate = dataclasses.replace(current, plant=plant, calibration=calibration)
+    result.candidate = candidate
+    result.validation = v
+    if not v.passed and not force:
+        result.status = "validation_failed"
+        result.message = f"validation failed, {out} not written: {v.violations[0]}"
+        return result
+    result.previous_copy = numbered_copy(out) if out.exists() else None
+    with atomic_output(out) as tmp:
+        tmp.write_text(dump_params(candidate), encoding="utf-8")
+        # a file that the controller (or the next run) cannot read back never lands
+        load_params(tmp, node=None)
+    result.out = out
+    result.status = "written" if v.passed else "forced"
+    result.message = f"wrote {out}" + ("" if v.passed else " (validation FAILED, --force)")
+    return result

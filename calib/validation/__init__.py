@@ -1,0 +1,1 @@
+"""Closed-loop validation of a candidate parameter file in the built-in simulator."""
