@@ -114,6 +114,8 @@ class LeastSquaresEstimator:
         frozen: parameters kept at their prior from the start.
         cross_validate: also fit on the first 70 % of the samples and report the
             fit % on the rest (``diagnostics_["cross_validation"]``).
+        stribeck_check: refit without the slowest samples and keep the Stribeck
+            curve only if it survives (``_stribeck_unstable``).
         quantization_check: refit with the encoders at twice their count, correct
             the estimate for the quantization bias and add its systematic std
             (calib/estimators/quantization.py).
@@ -127,6 +129,7 @@ class LeastSquaresEstimator:
     stribeck_speed: float = 0.011
     frozen: tuple[str, ...] = ()
     cross_validate: bool = True
+    stribeck_check: bool = True
     quantization_check: bool = True
 
     params_: dict[str, float] = field(init=False, default_factory=dict)
@@ -222,8 +225,57 @@ class LeastSquaresEstimator:
     def fit(self, runs: Sequence[Run], prior: PlantParams) -> LeastSquaresEstimator:
         """Estimate from ``runs`` starting at (and falling back to) ``prior``."""
         self.prior_ = prior
+        prep, frozen = self._fit_core(runs, prior, set(self.frozen))
+        if self.stribeck_check and any(self.identified_[n] for n in STRIBECK):
+            why = self._stribeck_unstable(runs, prior, frozen)
+            check = self.diagnostics_.pop("stribeck_check")
+            if why:
+                prep, frozen = self._fit_core(runs, prior, set(self.frozen) | STRIBECK)
+                for n in STRIBECK:
+                    self.reasons_[n] = why
+            self.diagnostics_["stribeck_check"] = {**check, "passed": not why}
+        if self.quantization_check:
+            self._quantization_bias(runs, prior, frozen)
+        if self.cross_validate:
+            self.diagnostics_["cross_validation"] = self._cross_validate(prep, prior, frozen)
+        return self
+
+    def _stribeck_unstable(self, runs: Sequence[Run], prior: PlantParams,
+                           frozen: set[str]) -> str:  # fmt: skip
+        """Why the Stribeck estimate cannot be trusted ('' if it can).
+
+        The Stribeck curve rests on the slowest samples, where closed-loop motion
+        stick-slips and the smoothed equation error is biased. A curve the data
+        really determine survives dropping the slowest of them: refit with
+        ``min_speed`` x 1.5 and require the same parameters identified and within
+        3 combined std (docs/estimators.md).
+        """
+        other = dataclasses.replace(
+            self, min_speed=1.5 * self.min_speed, quantization_check=False,
+            cross_validate=False, stribeck_check=False, frozen=tuple(sorted(frozen)),
+        ).fit(runs, prior)  # fmt: skip
+        self.diagnostics_["stribeck_check"] = {
+            "min_speed": other.min_speed,
+            "params": {n: other.params_[n] for n in STRIBECK},
+            "identified": {n: other.identified_[n] for n in STRIBECK},
+        }
+        for n in sorted(STRIBECK):
+            if not self.identified_[n]:
+                continue
+            if not other.identified_[n]:
+                return (f"identified only with the samples below {other.min_speed:g} rad/s "
+                        "(stick-slip there biases it): not trusted")  # fmt: skip
+            d = abs(self.params_[n] - other.params_[n])
+            if d > 3.0 * np.hypot(self.std_[n], other.std_[n]):
+                return (
+                    f"{n} moves by {d:.3g} (> 3 std) when the samples below "
+                    f"{other.min_speed:g} rad/s are dropped (stick-slip): not trusted"
+                )
+        return ""
+
+    def _fit_core(self, runs: Sequence[Run], prior: PlantParams,
+                  frozen: set[str]) -> tuple[_Prepared, set[str]]:  # fmt: skip
         prep = self._prepare(runs, prior)
-        frozen = set(self.frozen)
         self.reasons_ = {n: "frozen by the caller" for n in frozen}
         if prep.samples.single:
             for n in BETA:
@@ -280,11 +332,7 @@ class LeastSquaresEstimator:
                         estimate = estimate.with_values(**{other: getattr(prior, other)})
                 prep = prep.take(np.abs(prep.samples.theta_dot) >= self.stribeck_speed)
         self._store(estimate, prior, cov, names, std, frozen, prep, mask, resid_var, sol)
-        if self.quantization_check:
-            self._quantization_bias(runs, prior, frozen)
-        if self.cross_validate:
-            self.diagnostics_["cross_validation"] = self._cross_validate(prep, prior, frozen)
-        return self
+        return prep, frozen
 
     def _quantization_bias(self, runs: Sequence[Run], prior: PlantParams,
                            frozen: set[str]) -> None:  # fmt: skip

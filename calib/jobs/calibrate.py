@@ -54,9 +54,11 @@ class CalibrationResult:
     validation: ValidationResult | None
     out: Path | None  # where the file was written (None: not written)
     previous_copy: Path | None = None
-    status: str = "written"  # written | forced | validation_failed | nothing_identified
+    #: proposed | validated | written | forced | validation_failed | nothing_identified
+    status: str = "written"
     message: str = ""
     logs: list[str] = field(default_factory=list)
+    identified: list[str] = field(default_factory=list)
 
     @property
     def passed(self) -> bool:
@@ -163,48 +165,15 @@ def _stribeck_consistency(current: ParameterFile, values: dict[str, float],
     return out
 
 
-def calibrate(logs: Sequence[str | Path], out: str | Path,
-              params: str | Path, mapping: str | Path | Mapping | None = None,
-              estimator: str = "ls", backlash_log: str | Path | None = None,
-              static_log: str | Path | None = None, draws: int = 20, seed: int = 0,
-              force: bool = False, progress: Progress | None = None,
-              now: datetime | None = None) -> CalibrationResult:  # fmt: skip
-    """Calibrate from ``logs`` starting at the parameter file ``params``; write ``out``.
+def propose(runs: Sequence[Run], paths: Sequence[Path], current: ParameterFile,
+            estimator: str = "ls", measurements: dict[str, Any] | None = None,
+            ) -> CalibrationResult:  # fmt: skip
+    """Estimate from ``runs`` and build the candidate plant (not validated, not written).
 
-    Raises:
-        CalibrationInputError: a bad log, parameter file or test log (nothing is
-            written and an existing ``out`` is untouched).
+    ``status`` is ``nothing_identified`` (with the reasons in ``message``) when the
+    logs identified nothing and no measurement was given, else ``proposed``.
     """
-    from calib.model.params import ParameterFileError
-
-    def step(name: str, done: int = 0, total: int = 1) -> None:
-        if progress is not None:
-            progress(name, done, total)
-
-    out = Path(out)
-    try:
-        current = load_params(params, node=None)
-    except ParameterFileError as exc:
-        raise CalibrationInputError(str(exc)) from None
-    try:
-        mp = mapping if isinstance(mapping, Mapping) else load_mapping(mapping)
-    except LogError as exc:
-        raise CalibrationInputError(str(exc)) from None
-    step("reading logs")
-    paths = [Path(p) for p in logs]
-    loaded = load_runs(paths, mp)
-    if loaded.skipped:
-        raise CalibrationInputError(str(loaded.skipped[0]))
-    if not loaded.runs:
-        raise CalibrationInputError("no logs given")
-    runs = loaded.runs
-    measurements = measure(
-        Path(backlash_log) if backlash_log else None,
-        Path(static_log) if static_log else None,
-        mp,
-        current,
-    )
-    step("estimating")
+    measurements = measurements or {}
     try:
         est = estimate(runs, current.plant, estimator)
     except ValueError as exc:
@@ -224,34 +193,44 @@ def calibrate(logs: Sequence[str | Path], out: str | Path,
     for n in derived:
         reasons[n] = (f"{reasons.get(n, 'not identified')}; scaled with the new mu_d at the "
                       "prior mu_s/mu_d ratio (mu_s below mu_d is not physical)")  # fmt: skip
-    logs_text = [str(p) for p in paths]
     result = CalibrationResult(
-        candidate=current, current=current, updated=updated, std=std, reasons=reasons,
-        estimates=est, measurements=measurements, validation=None, out=None, logs=logs_text,
+        candidate=dataclasses.replace(current, plant=plant), current=current, updated=updated,
+        std=std, reasons=reasons, estimates=est, measurements=measurements, validation=None,
+        out=None, logs=[str(p) for p in paths], status="proposed",
     )  # fmt: skip
+    result.identified = identified
     if not identified and not mvalues:
         result.status = "nothing_identified"
         why = "; ".join(f"{n}: {r}" for n, r in reasons.items())
         result.message = f"no parameter could be identified from the logs, nothing changed ({why})"
-        return result
+    return result
+
+
+def validate_proposal(result: CalibrationResult, runs: Sequence[Run], paths: Sequence[Path],
+                      params_path: str | Path, draws: int = 20, seed: int = 0,
+                      progress: Progress | None = None,
+                      now: datetime | None = None) -> CalibrationResult:  # fmt: skip
+    """Validate the candidate in closed loop and fill in its ``calibration`` section."""
+    est, current, plant = result.estimates, result.current, result.candidate.plant
     cov = np.asarray(est["cov"]) if est.get("cov") is not None else None
-    step("validating", 0, 1)
+    if progress is not None:
+        progress("validating", 0, 1)
     v = validate(
-        dataclasses.replace(current, plant=plant), plant, cov, est.get("cov_names", []),
-        logs=runs, current=current, draws=draws, seed=seed,
-        progress=(lambda d, t: step("validating", d, t)),
+        result.candidate, plant, cov, est.get("cov_names", []), logs=runs, current=current,
+        draws=draws, seed=seed,
+        progress=None if progress is None else (lambda d, t: progress("validating", d, t)),
     )  # fmt: skip
     stamp = (now or datetime.now(UTC)).strftime("%Y-%m-%dT%H:%M:%SZ")
     calibration = {
         "created": stamp,
         "tool_version": __version__,
-        "estimator": estimator,
-        "logs": logs_text,
-        "logs_sha256": [_sha256(p) for p in paths],
-        "previous_params": str(params),
-        "std": std,
-        "updated": updated,
-        "not_identified": reasons,
+        "estimator": est.get("estimator", "ls"),
+        "logs": [str(p) for p in paths],
+        "logs_sha256": [_sha256(Path(p)) for p in paths],
+        "previous_params": str(params_path),
+        "std": result.std,
+        "updated": result.updated,
+        "not_identified": result.reasons,
         "validation": {
             "passed": v.passed,
             "max_tracking_error_rad": v.max_tracking_error_rad,
@@ -265,22 +244,93 @@ def calibrate(logs: Sequence[str | Path], out: str | Path,
             "violations": v.violations[:20],
         },
     }
-    for kind, m in measurements.items():
+    for kind, m in result.measurements.items():
         calibration[f"{kind}_log"] = m["log"]
         calibration[f"{kind}_log_sha256"] = _sha256(Path(m["log"]))
-    candidate = dataclasses.replace(current, plant=plant, calibration=calibration)
-    result.candidate = candidate
+    result.candidate = dataclasses.replace(result.candidate, calibration=calibration)
     result.validation = v
+    result.status = "validated" if v.passed else "validation_failed"
+    return result
+
+
+def write_proposal(result: CalibrationResult, out: str | Path, force: bool = False,
+                   keep_previous: bool = True) -> CalibrationResult:  # fmt: skip
+    """Write a validated candidate atomically (an existing ``out`` kept as a numbered copy).
+
+    Nothing is written when validation failed, unless ``force``.
+    """
+    out = Path(out)
+    v = result.validation
+    if v is None:
+        raise ValueError("validate the proposal before writing it")
     if not v.passed and not force:
         result.status = "validation_failed"
         result.message = f"validation failed, {out} not written: {v.violations[0]}"
         return result
-    result.previous_copy = numbered_copy(out) if out.exists() else None
+    if keep_previous and out.exists():
+        result.previous_copy = numbered_copy(out)
     with atomic_output(out) as tmp:
-        tmp.write_text(dump_params(candidate), encoding="utf-8")
+        tmp.write_text(dump_params(result.candidate), encoding="utf-8")
         # a file that the controller (or the next run) cannot read back never lands
         load_params(tmp, node=None)
     result.out = out
     result.status = "written" if v.passed else "forced"
     result.message = f"wrote {out}" + ("" if v.passed else " (validation FAILED, --force)")
     return result
+
+
+def load_current(params: str | Path, mapping: str | Path | Mapping | None
+                 ) -> tuple[ParameterFile, Mapping]:  # fmt: skip
+    """The current parameter file and the mapping, or CalibrationInputError."""
+    from calib.model.params import ParameterFileError
+
+    try:
+        current = load_params(params, node=None)
+    except ParameterFileError as exc:
+        raise CalibrationInputError(str(exc)) from None
+    try:
+        mp = mapping if isinstance(mapping, Mapping) else load_mapping(mapping)
+    except LogError as exc:
+        raise CalibrationInputError(str(exc)) from None
+    return current, mp
+
+
+def calibrate(logs: Sequence[str | Path], out: str | Path,
+              params: str | Path, mapping: str | Path | Mapping | None = None,
+              estimator: str = "ls", backlash_log: str | Path | None = None,
+              static_log: str | Path | None = None, draws: int = 20, seed: int = 0,
+              force: bool = False, progress: Progress | None = None,
+              now: datetime | None = None) -> CalibrationResult:  # fmt: skip
+    """Calibrate from ``logs`` starting at the parameter file ``params``; write ``out``.
+
+    Raises:
+        CalibrationInputError: a bad log, parameter file or test log (nothing is
+            written and an existing ``out`` is untouched).
+    """
+
+    def step(name: str, done: int = 0, total: int = 1) -> None:
+        if progress is not None:
+            progress(name, done, total)
+
+    current, mp = load_current(params, mapping)
+    step("reading logs")
+    paths = [Path(p) for p in logs]
+    loaded = load_runs(paths, mp)
+    if loaded.skipped:
+        raise CalibrationInputError(str(loaded.skipped[0]))
+    if not loaded.runs:
+        raise CalibrationInputError("no logs given")
+    runs = loaded.runs
+    measurements = measure(
+        Path(backlash_log) if backlash_log else None,
+        Path(static_log) if static_log else None,
+        mp,
+        current,
+    )
+    step("estimating")
+    result = propose(runs, paths, current, estimator, measurements)
+    result.estimates["estimator"] = estimator
+    if result.status == "nothing_identified":
+        return result
+    validate_proposal(result, runs, paths, params, draws, seed, progress, now)
+    return write_proposal(result, out, force)

@@ -1,0 +1,273 @@
+"""History database of the recalibration job (SQLite, stdlib ``sqlite3``).
+
+Schema version in ``PRAGMA user_version`` (migrations in ``_MIGRATIONS``). One job
+writes everything it decided in one transaction, so a job killed at any point
+leaves either all of its records or none. Tables:
+
+- ``jobs``: one row per job run: times, parameter file, decision, exit code;
+- ``logs``: every log seen, by sha256 (a renamed file is not processed twice):
+  path, job, ``processed`` or ``skipped`` with the error;
+- ``estimates``: per job, per scope (``log`` with its sha256, or ``batch``), per
+  parameter: value, std, identified;
+- ``trajectories``: the EKF's parameter trajectories within each log (drift);
+- ``validations``: the closed-loop validation of each candidate;
+- ``param_files``: the text and sha256 of every parameter file replaced and
+  written, so any earlier file can be restored from the database alone.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+SCHEMA_VERSION = 1
+
+_MIGRATIONS = {
+    1: """
+    CREATE TABLE jobs (
+        id INTEGER PRIMARY KEY,
+        started_utc TEXT NOT NULL,
+        finished_utc TEXT,
+        params_path TEXT NOT NULL,
+        params_sha256 TEXT,
+        decision TEXT,
+        reason TEXT,
+        exit_code INTEGER,
+        tool_version TEXT
+    );
+    CREATE TABLE logs (
+        sha256 TEXT PRIMARY KEY,
+        path TEXT NOT NULL,
+        job_id INTEGER NOT NULL REFERENCES jobs(id),
+        status TEXT NOT NULL CHECK (status IN ('processed', 'skipped')),
+        error TEXT,
+        duration_s REAL,
+        max_tracking_error_rad REAL
+    );
+    CREATE TABLE estimates (
+        job_id INTEGER NOT NULL REFERENCES jobs(id),
+        scope TEXT NOT NULL CHECK (scope IN ('log', 'batch')),
+        log_sha256 TEXT,
+        param TEXT NOT NULL,
+        value REAL NOT NULL,
+        std REAL,
+        identified INTEGER NOT NULL,
+        current REAL
+    );
+    CREATE INDEX estimates_param ON estimates(param, job_id);
+    CREATE TABLE trajectories (
+        job_id INTEGER NOT NULL REFERENCES jobs(id),
+        log_sha256 TEXT NOT NULL,
+        param TEXT NOT NULL,
+        t REAL NOT NULL,
+        value REAL NOT NULL,
+        std REAL
+    );
+    CREATE TABLE validations (
+        job_id INTEGER NOT NULL REFERENCES jobs(id),
+        passed INTEGER NOT NULL,
+        max_tracking_error_rad REAL,
+        old_max_tracking_error_rad REAL,
+        fit_percent REAL,
+        detail TEXT
+    );
+    CREATE TABLE param_files (
+        id INTEGER PRIMARY KEY,
+        job_id INTEGER NOT NULL REFERENCES jobs(id),
+        role TEXT NOT NULL CHECK (role IN ('previous', 'written')),
+        path TEXT NOT NULL,
+        sha256 TEXT NOT NULL,
+        content TEXT NOT NULL
+    );
+    """,
+}
+
+
+class HistoryError(RuntimeError):
+    """The database cannot be used (newer schema, not a database). One line."""
+
+
+@dataclass
+class JobRecord:
+    """Everything one job decided, written in one transaction by :meth:`History.record`."""
+
+    started_utc: str
+    finished_utc: str
+    params_path: str
+    params_sha256: str | None
+    decision: str  # nothing_to_do | no_change | updated | validation_failed
+    reason: str
+    exit_code: int
+    tool_version: str
+    logs: list[dict[str, Any]]  # sha256, path, status, error, duration_s, max_tracking...
+    estimates: list[dict[str, Any]]  # scope, log_sha256, param, value, std, identified, current
+    trajectories: list[dict[str, Any]]  # log_sha256, param, t (list), value (list), std (list)
+    validation: dict[str, Any] | None
+    param_files: list[dict[str, Any]]  # role, path, sha256, content
+
+
+class History:
+    """The job's SQLite database; ``with History(path) as h:`` opens and migrates it."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.db: sqlite3.Connection | None = None
+
+    def __enter__(self) -> History:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            self.db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
+            self.db.execute("PRAGMA journal_mode=WAL")
+            self.db.execute("PRAGMA synchronous=FULL")
+            self.db.execute("PRAGMA foreign_keys=ON")
+            self._migrate()
+        except sqlite3.DatabaseError as exc:
+            raise HistoryError(f"{self.path}: not a usable history database ({exc})") from None
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.db is not None:
+            self.db.close()
+            self.db = None
+
+    @property
+    def conn(self) -> sqlite3.Connection:
+        if self.db is None:
+            raise RuntimeError("History used outside 'with'")
+        return self.db
+
+    @contextmanager
+    def transaction(self) -> Iterator[sqlite3.Connection]:
+        c = self.conn
+        c.execute("BEGIN IMMEDIATE")
+        try:
+            yield c
+        except BaseException:
+            c.execute("ROLLBACK")
+            raise
+        c.execute("COMMIT")
+
+    def _migrate(self) -> None:
+        version = self.conn.execute("PRAGMA user_version").fetchone()[0]
+        if version > SCHEMA_VERSION:
+            raise HistoryError(
+                f"{self.path}: schema version {version} is newer than this tool's "
+                f"{SCHEMA_VERSION}; upgrade dualworm-calib"
+            )
+        for v in range(version + 1, SCHEMA_VERSION + 1):
+            with self.transaction() as c:
+                for stmt in _MIGRATIONS[v].split(";"):
+                    if stmt.strip():
+                        c.execute(stmt)
+                c.execute(f"PRAGMA user_version = {v}")
+
+    # ------------------------------------------------------------------ reads
+    def known(self, sha256s: Sequence[str]) -> set[str]:
+        """Which of these log digests the database has seen (processed or skipped)."""
+        out: set[str] = set()
+        rows = self.conn.execute("SELECT sha256 FROM logs").fetchall()
+        have = {r[0] for r in rows}
+        for s in sha256s:
+            if s in have:
+                out.add(s)
+        return out
+
+    def last_written(self, params_path: str) -> dict[str, Any] | None:
+        row = self.conn.execute(
+            "SELECT job_id, sha256, path FROM param_files WHERE role = 'written' "
+            "AND path = ? ORDER BY id DESC LIMIT 1",
+            (params_path,),
+        ).fetchone()
+        return None if row is None else {"job_id": row[0], "sha256": row[1], "path": row[2]}
+
+    def jobs(self) -> list[dict[str, Any]]:
+        cur = self.conn.execute("SELECT * FROM jobs ORDER BY id")
+        names = [d[0] for d in cur.description]
+        return [dict(zip(names, r, strict=True)) for r in cur.fetchall()]
+
+    def estimates(self, param: str | None = None, scope: str | None = None) -> list[dict]:
+        q = (
+            "SELECT e.job_id, j.started_utc, j.decision, e.scope, e.log_sha256, l.path, "
+            "e.param, e.value, e.std, e.identified, e.current FROM estimates e "
+            "JOIN jobs j ON j.id = e.job_id LEFT JOIN logs l ON l.sha256 = e.log_sha256"
+        )
+        where, args = [], []
+        if param is not None:
+            where.append("e.param = ?")
+            args.append(param)
+        if scope is not None:
+            where.append("e.scope = ?")
+            args.append(scope)
+        if where:
+            q += " WHERE " + " AND ".join(where)
+        q += " ORDER BY e.job_id, e.scope, e.param"
+        cur = self.conn.execute(q, args)
+        names = [d[0] for d in cur.description]
+        return [dict(zip(names, r, strict=True)) for r in cur.fetchall()]
+
+    def trajectories(self, param: str | None = None) -> list[dict]:
+        q = "SELECT job_id, log_sha256, param, t, value, std FROM trajectories"
+        args: list[Any] = []
+        if param is not None:
+            q += " WHERE param = ?"
+            args.append(param)
+        cur = self.conn.execute(q + " ORDER BY job_id, log_sha256, param, t", args)
+        names = [d[0] for d in cur.description]
+        return [dict(zip(names, r, strict=True)) for r in cur.fetchall()]
+
+    def logs(self) -> list[dict]:
+        cur = self.conn.execute("SELECT * FROM logs ORDER BY job_id, path")
+        names = [d[0] for d in cur.description]
+        return [dict(zip(names, r, strict=True)) for r in cur.fetchall()]
+
+    # ------------------------------------------------------------------ write
+    def record(self, job: JobRecord) -> int:
+        """Write one job and everything it decided in one transaction; returns its id."""
+        with self.transaction() as c:
+            cur = c.execute(
+                "INSERT INTO jobs (started_utc, finished_utc, params_path, params_sha256, "
+                "decision, reason, exit_code, tool_version) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                (job.started_utc, job.finished_utc, job.params_path, job.params_sha256,
+                 job.decision, job.reason, job.exit_code, job.tool_version),
+            )  # fmt: skip
+            jid = int(cur.lastrowid)
+            c.executemany(
+                "INSERT OR IGNORE INTO logs (sha256, path, job_id, status, error, duration_s, "
+                "max_tracking_error_rad) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                [(g["sha256"], g["path"], jid, g["status"], g.get("error"),
+                  g.get("duration_s"), g.get("max_tracking_error_rad")) for g in job.logs],
+            )  # fmt: skip
+            c.executemany(
+                "INSERT INTO estimates (job_id, scope, log_sha256, param, value, std, "
+                "identified, current) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                [(jid, e["scope"], e.get("log_sha256"), e["param"], e["value"], e.get("std"),
+                  int(bool(e["identified"])), e.get("current")) for e in job.estimates],
+            )  # fmt: skip
+            for tr in job.trajectories:
+                c.executemany(
+                    "INSERT INTO trajectories (job_id, log_sha256, param, t, value, std) "
+                    "VALUES (?, ?, ?, ?, ?, ?)",
+                    [(jid, tr["log_sha256"], tr["param"], float(t), float(v),
+                      None if s is None else float(s))
+                     for t, v, s in zip(tr["t"], tr["value"], tr["std"], strict=True)],
+                )  # fmt: skip
+            if job.validation is not None:
+                v = job.validation
+                c.execute(
+                    "INSERT INTO validations (job_id, passed, max_tracking_error_rad, "
+                    "old_max_tracking_error_rad, fit_percent, detail) VALUES (?, ?, ?, ?, ?, ?)",
+                    (jid, int(bool(v["passed"])), v.get("max_tracking_error_rad"),
+                     v.get("old_max_tracking_error_rad"), v.get("fit_percent"),
+                     json.dumps(v, default=str)),
+                )  # fmt: skip
+            c.executemany(
+                "INSERT INTO param_files (job_id, role, path, sha256, content) "
+                "VALUES (?, ?, ?, ?, ?)",
+                [(jid, f["role"], f["path"], f["sha256"], f["content"]) for f in job.param_files],
+            )  # fmt: skip
+        return jid

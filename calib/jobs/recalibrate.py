@@ -1,0 +1,333 @@
+"""Scheduled recalibration over a folder of logs, with a history database.
+
+``recalibrate(logs_dir, params, db, ...)``: under a per-file lock, finds the logs
+in the folder the database has not seen (by sha256: a renamed file is not
+processed twice), estimates from each log and from the new batch together,
+decides whether the parameter file needs an update (an identified parameter
+moved by more than ``min_change`` of its std from the current value, or the
+logged tracking ``theta_d - theta`` degraded past ``tracking_threshold``),
+validates the candidate in closed loop as ``calibrate`` does, and replaces the
+file only if validation passed (the previous file kept as a numbered copy and in
+the database). Everything the job decided is recorded in one transaction after
+the file is written: a job killed before that leaves no record, and the next job
+redoes its work against whatever parameter file is then on disk (always a
+complete one: the write is atomic).
+
+Exit codes (``RecalibrationResult.exit_code``): 0 nothing to do, no change
+needed, or updated; 1 an update was needed and failed validation (alert);
+2 bad configuration; 3 another job holds the lock.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from calib import __version__
+from calib.estimators.least_squares import LeastSquaresEstimator
+from calib.io import read_run
+from calib.io.errors import LogError
+from calib.io.mapping import Mapping
+from calib.io.run import Run
+from calib.jobs.calibrate import (
+    CalibrationInputError,
+    CalibrationResult,
+    load_current,
+    propose,
+    validate_proposal,
+    write_proposal,
+)
+from calib.jobs.history import History, JobRecord
+from calib.jobs.lock import job_lock
+from calib.validation.criteria import PAPER_ERROR
+
+EXIT_OK, EXIT_VALIDATION_FAILED, EXIT_BAD_CONFIG, EXIT_LOCKED = 0, 1, 2, 3
+LOG_SUFFIXES = (".csv", ".csv.gz", ".mcap")
+TRAJECTORY_POINTS = 200  # EKF trajectory points kept per log and parameter
+
+Progress = Callable[[str, int, int], None]
+
+
+@dataclass
+class RecalibrationResult:
+    """What one job found and decided; ``as_dict`` is the CLI's ``--json`` object."""
+
+    exit_code: int
+    decision: str  # nothing_to_do | no_change | updated | validation_failed | locked | bad_config
+    reason: str
+    new_logs: list[str] = field(default_factory=list)
+    skipped: list[dict[str, str]] = field(default_factory=list)
+    moved: dict[str, float] = field(default_factory=dict)  # param -> change in std
+    calibration: CalibrationResult | None = None
+    job_id: int | None = None
+    previous_copy: str | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        c = self.calibration
+        out = {
+            "exit_code": self.exit_code,
+            "decision": self.decision,
+            "reason": self.reason,
+            "new_logs": self.new_logs,
+            "skipped": self.skipped,
+            "moved_sigmas": self.moved,
+            "job_id": self.job_id,
+            "previous_copy": self.previous_copy,
+        }
+        if c is not None:
+            d = c.as_dict()
+            out.update({k: d[k] for k in ("params", "std", "updated", "validation")})
+        return out
+
+
+def file_sha256(path: Path) -> str:
+    """sha256 of a file's bytes, or of a rosbag2 folder's (name, digest) list."""
+    h = hashlib.sha256()
+    if path.is_dir():
+        for f in sorted(path.iterdir()):
+            if f.is_file():
+                h.update(f.name.encode() + b"\0" + file_sha256(f).encode())
+        return h.hexdigest()
+    with path.open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def find_logs(folder: Path) -> list[Path]:
+    """Log files (CSV, MCAP) and rosbag2 folders in ``folder`` and below, sorted by name."""
+    found: list[Path] = []
+    for root, dirs, files in os.walk(folder):
+        r = Path(root)
+        if "metadata.yaml" in files and any(f.endswith(".mcap") for f in files):
+            found.append(r)  # a rosbag2 folder is one log
+            dirs[:] = []
+            continue
+        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+        found += [r / f for f in files
+                  if f.lower().endswith(LOG_SUFFIXES) and not f.startswith(".")]  # fmt: skip
+    return sorted(found)
+
+
+def _tracking_error(run: Run) -> float | None:
+    d = run.data
+    if "theta_d" not in d:
+        return None
+    return float(np.max(np.abs(d["theta_d"].to_numpy() - d["theta"].to_numpy())))
+
+
+def _estimate_rows(scope: str, sha: str | None, params: dict, std: dict, identified: dict,
+                   current) -> list[dict]:  # fmt: skip
+    return [{"scope": scope, "log_sha256": sha, "param": n, "value": float(v),
+             "std": None if std.get(n) is None or not np.isfinite(std[n]) else float(std[n]),
+             "identified": bool(identified.get(n)), "current": float(getattr(current, n))}
+            for n, v in params.items()]  # fmt: skip
+
+
+def _trajectories(run: Run, sha: str, prior) -> list[dict]:
+    """The EKF's parameter trajectories through one log (dual-worm logs only)."""
+    from calib.estimators.ekf import TRACKED, DriftEKF
+
+    if "tau_m_beta" not in run.data:
+        return []
+    try:
+        ekf = DriftEKF().fit([run], prior)
+    except ValueError:
+        return []
+    t = ekf.trajectory_["t"]
+    if t.size == 0:
+        return []
+    keep = np.unique(np.linspace(0, t.size - 1, min(TRAJECTORY_POINTS, t.size)).astype(int))
+    return [{"log_sha256": sha, "param": n, "t": t[keep].tolist(),
+             "value": ekf.trajectory_[n][keep].tolist(),
+             "std": ekf.trajectory_[f"{n}_std"][keep].tolist()}
+            for n in TRACKED if ekf.identified_.get(n)]  # fmt: skip
+
+
+def recalibrate(logs_dir: str | Path, params: str | Path, db: str | Path,
+                mapping: str | Path | Mapping | None = None, min_change: float = 3.0,
+                tracking_threshold: float = PAPER_ERROR, estimator: str = "ls",
+                draws: int = 20, seed: int = 0, progress: Progress | None = None,
+                now: Callable[[], datetime] | None = None) -> RecalibrationResult:  # fmt: skip
+    """Run one recalibration job (module docstring). Never raises on a bad log."""
+    from calib.jobs.lock import LockedError
+
+    params = Path(params)
+    logs_dir = Path(logs_dir)
+    clock = now or (lambda: datetime.now(UTC))
+    if not logs_dir.is_dir():
+        return RecalibrationResult(EXIT_BAD_CONFIG, "bad_config", f"{logs_dir}: not a folder")
+    if min_change <= 0:
+        return RecalibrationResult(EXIT_BAD_CONFIG, "bad_config", "--min-change must be > 0")
+    try:
+        with job_lock(params):
+            return _job(logs_dir, params, Path(db), mapping, min_change, tracking_threshold,
+                        estimator, draws, seed, progress, clock)  # fmt: skip
+    except LockedError as exc:
+        return RecalibrationResult(EXIT_LOCKED, "locked", str(exc))
+    except CalibrationInputError as exc:
+        return RecalibrationResult(EXIT_BAD_CONFIG, "bad_config", str(exc))
+
+
+def _stamp(t: datetime) -> str:
+    return t.strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def _job(logs_dir, params, db, mapping, min_change, tracking_threshold, estimator, draws,
+         seed, progress, clock) -> RecalibrationResult:  # fmt: skip
+    from calib.jobs.history import HistoryError
+
+    started = _stamp(clock())
+    current, mp = load_current(params, mapping)
+    params_text = params.read_text(encoding="utf-8")
+    params_sha = hashlib.sha256(params_text.encode()).hexdigest()
+    try:
+        history = History(db).__enter__()
+    except HistoryError as exc:
+        return RecalibrationResult(EXIT_BAD_CONFIG, "bad_config", str(exc))
+    try:
+        candidates = find_logs(logs_dir)
+        digests = {p: file_sha256(p) for p in candidates}
+        seen = history.known(list(digests.values()))
+        # one log per digest (the same bytes under two names are one log)
+        new: dict[str, Path] = {}
+        for p, s in digests.items():
+            if s not in seen and s not in new:
+                new[s] = p
+        note = ""
+        last = history.last_written(str(params))
+        if last is not None and last["sha256"] != params_sha:
+            note = " (the parameter file changed since the job that wrote it)"
+
+        def record(decision: str, reason: str, code: int, logs: list, estimates: list,
+                   trajectories: list, validation, files: list) -> int:  # fmt: skip
+            return history.record(JobRecord(
+                started, _stamp(clock()), str(params), params_sha, decision, reason + note,
+                code, __version__, logs, estimates, trajectories, validation, files))  # fmt: skip
+
+        if not new:
+            reason = "no new logs"
+            jid = record("nothing_to_do", reason, EXIT_OK, [], [], [], None, [])
+            return RecalibrationResult(EXIT_OK, "nothing_to_do", reason + note, job_id=jid)
+        runs: list[Run] = []
+        paths: list[Path] = []
+        log_rows: list[dict] = []
+        skipped: list[dict[str, str]] = []
+        for k, (sha, p) in enumerate(sorted(new.items(), key=lambda kv: str(kv[1]))):
+            if progress is not None:
+                progress("reading logs", k, len(new))
+            try:
+                run = read_run(p, mp)
+            except LogError as exc:
+                skipped.append({"file": str(p), "error": str(exc)})
+                log_rows.append({"sha256": sha, "path": str(p), "status": "skipped",
+                                 "error": str(exc)})  # fmt: skip
+                continue
+            t = run.data["t"].to_numpy()
+            runs.append(run)
+            paths.append(p)
+            log_rows.append({"sha256": sha, "path": str(p), "status": "processed",
+                             "duration_s": float(t[-1] - t[0]),
+                             "max_tracking_error_rad": _tracking_error(run)})  # fmt: skip
+        if not runs:
+            reason = f"no usable new logs ({len(skipped)} skipped)"
+            jid = record("nothing_to_do", reason, EXIT_OK, log_rows, [], [], None, [])
+            return RecalibrationResult(EXIT_OK, "nothing_to_do", reason + note, [],
+                                       skipped, job_id=jid)  # fmt: skip
+        sha_of = {str(p): s for s, p in new.items()}
+        estimates: list[dict] = []
+        trajectories: list[dict] = []
+        for k, (run, p) in enumerate(zip(runs, paths, strict=True)):
+            if progress is not None:
+                progress("per-log estimates", k, len(runs))
+            sha = sha_of[str(p)]
+            if len(runs) > 1:  # with one log the batch estimate is this one
+                try:
+                    ls = LeastSquaresEstimator().fit([run], current.plant)
+                    estimates += _estimate_rows("log", sha, ls.params_, ls.std_,
+                                                ls.identified_, current.plant)  # fmt: skip
+                except ValueError:
+                    pass
+            trajectories += _trajectories(run, sha, current.plant)
+        if progress is not None:
+            progress("batch estimate", 0, 1)
+        try:
+            prop = propose(runs, paths, current, estimator)
+        except CalibrationInputError as exc:
+            reason = f"the batch could not be estimated: {exc}"
+            jid = record("nothing_to_do", reason, EXIT_OK, log_rows, estimates, trajectories,
+                         None, [])  # fmt: skip
+            return RecalibrationResult(EXIT_OK, "nothing_to_do", reason, [str(p) for p in paths],
+                                       skipped, job_id=jid)  # fmt: skip
+        prop.estimates["estimator"] = estimator
+        est = prop.estimates
+        scope_sha = sha_of[str(paths[0])] if len(runs) == 1 else None
+        estimates += _estimate_rows("batch" if len(runs) > 1 else "log", scope_sha,
+                                    est["params"], {n: v for n, v in est["std"].items()},
+                                    est["identified"], current.plant)  # fmt: skip
+        if len(runs) == 1:  # also as the batch, so "batch" rows are every job's decision basis
+            estimates += _estimate_rows("batch", None, est["params"], est["std"],
+                                        est["identified"], current.plant)  # fmt: skip
+        moved = {}
+        for n in prop.identified:
+            sd = est["std"].get(n)
+            if sd is None or not sd > 0:
+                continue
+            moved[n] = float((est["params"][n] - getattr(current.plant, n)) / sd)
+        big = {n: z for n, z in moved.items() if abs(z) > min_change}
+        errs = [e for e in (_tracking_error(r) for r in runs) if e is not None]
+        degraded = bool(errs) and max(errs) > tracking_threshold
+        new_names = [str(p) for p in paths]
+        if not big and not degraded:
+            reason = (
+                f"no identified parameter moved by more than {min_change:g} std "
+                f"(largest {max((abs(z) for z in moved.values()), default=0.0):.2g})"
+            )
+            if errs:
+                reason += (
+                    f"; logged tracking error {max(errs):.2e} rad within {tracking_threshold:g}"
+                )
+            jid = record("no_change", reason, EXIT_OK, log_rows, estimates, trajectories,
+                         None, [])  # fmt: skip
+            return RecalibrationResult(EXIT_OK, "no_change", reason + note, new_names, skipped,
+                                       moved, prop, jid)  # fmt: skip
+        why = []
+        if big:
+            why.append("moved: " + ", ".join(f"{n} {z:+.1f} std" for n, z in big.items()))
+        if degraded:
+            why.append(f"logged tracking error {max(errs):.2e} rad > {tracking_threshold:g}")
+        validate_proposal(prop, runs, paths, params, draws, seed, progress, clock())
+        v = prop.validation
+        vdict = prop.as_dict()["validation"]
+        if not v.passed:
+            reason = (
+                "update needed ("
+                + "; ".join(why)
+                + ") but validation failed: "
+                + (v.violations[0] if v.violations else "?")
+            )
+            jid = record("validation_failed", reason, EXIT_VALIDATION_FAILED, log_rows,
+                         estimates, trajectories, vdict, [])  # fmt: skip
+            return RecalibrationResult(EXIT_VALIDATION_FAILED, "validation_failed", reason + note,
+                                       new_names, skipped, moved, prop, jid)  # fmt: skip
+        write_proposal(prop, params)
+        written = params.read_text(encoding="utf-8")
+        files = [
+            {"role": "previous", "path": str(params), "sha256": params_sha, "content": params_text},
+            {"role": "written", "path": str(params),
+             "sha256": hashlib.sha256(written.encode()).hexdigest(), "content": written},
+        ]  # fmt: skip
+        reason = "updated (" + "; ".join(why) + ")"
+        jid = record("updated", reason, EXIT_OK, log_rows, estimates, trajectories, vdict, files)
+        return RecalibrationResult(EXIT_OK, "updated", reason + note, new_names, skipped, moved,
+                                   prop, jid, None if prop.previous_copy is None
+                                   else str(prop.previous_copy))  # fmt: skip
+    finally:
+        history.__exit__(None, None, None)
