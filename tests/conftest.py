@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -9,6 +11,9 @@ from calib.model.params import ParameterFile, PlantParams
 from calib.sim.config import SimConfig
 from calib.sim.profiles import eq21
 from calib.sim.simulate import SimResult, simulate
+
+#: the shipped example logs and parameter files
+DATASETS = Path(__file__).resolve().parents[1] / "datasets"
 
 
 @pytest.fixture(scope="session")

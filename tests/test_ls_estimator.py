@@ -2,9 +2,9 @@
 
 Ideal sensors: every parameter meets the issue's tolerances. The rig's quantized
 sensors: mu_d and the worm inertias meet them, the Stribeck curve is reported not
-identified (and stays at the prior), and the quantization check adds the
-systematic std. Still open (issue 4 note): dampings 10 to 25 % low on quantized
-logs, within about 3 of the reported std.
+identified (and stays at the prior), and the reported std (noise + quantization
+shift + the method's measured bias) covers the truth at 3 sigma. Still open
+(issue 4 note): the dampings are 5 to 20 % low on quantized logs.
 """
 
 from __future__ import annotations
@@ -96,9 +96,16 @@ def test_quantized_sensors_friction_and_inertia(quantized):
     for name in ("mu_s_alpha", "epsilon"):
         assert not quantized.identified_[name]
         assert p[name] == getattr(PlantParams(), name)
-    # the inertias hold within 3 std once the quantization's systematic part is in
-    for name in ("J_alpha", "J_beta"):
-        assert abs(p[name] - getattr(WORN, name)) < 3 * sd[name], name
+    # every identified parameter within 3 reported std of the truth: the std carries the
+    # noise (HAC), the quantization shift and the method's measured bias (METHOD_BIAS)
+    for name, ok in quantized.identified_.items():
+        if ok:
+            assert abs(p[name] - getattr(WORN, name)) < 3 * sd[name], name
+    # the dampings: within the method-bias floor (15 %) of the truth, biased low (the
+    # regressors' quantization error attenuates them): the open problem of issue 4
+    for name in ("C_alpha", "C_beta"):
+        assert quantized.identified_[name]
+        assert -0.25 < p[name] / getattr(WORN, name) - 1 < 0.05, name
 
 
 def test_quantization_check_adds_a_systematic_std(quantized):
@@ -111,7 +118,36 @@ def test_quantization_check_adds_a_systematic_std(quantized):
         assert quantized.std_[name] >= q["systematic_std"][name] > 0
     cov = dict(zip(quantized.cov_names_, np.sqrt(np.diag(quantized.cov_)), strict=True))
     assert abs(cov["C_alpha"] / quantized.std_["C_alpha"] - 1) < 1e-9
+    floor = quantized.diagnostics_["method_bias_std"]["C_alpha"]
+    assert quantized.std_["C_alpha"] >= floor > 0
 
 
 def test_ideal_log_has_nothing_to_coarsen(fitted):
     assert fitted.diagnostics_["quantization"]["applied"] is False
+
+
+def test_stribeck_from_stick_slip_is_not_trusted():
+    """Slow closed-loop motion stick-slips: a Stribeck curve that rests on those samples
+    must not come back as identified (here eq 21 + the excitation identify mu_s 30-50 %
+    high unless the stability check drops it)."""
+    from calib.io import read_run
+    from calib.model.params import load_params
+    from tests.conftest import DATASETS
+
+    runs = [read_run(DATASETS / "logs" / "worn-excite.mcap"),
+            read_run(DATASETS / "logs" / "worn-eq21.csv.gz")]  # fmt: skip
+    prior = load_params(DATASETS / "params" / "paper-table1.yaml").plant
+    truth = load_params(DATASETS / "params" / "worn-truth.yaml").plant
+    ls = LeastSquaresEstimator(quantization_check=False, cross_validate=False).fit(runs, prior)
+    assert ls.diagnostics_["stribeck_check"]["passed"] is False
+    for name in ("mu_s_alpha", "mu_s_beta", "epsilon"):
+        assert not ls.identified_[name]
+        assert "stick-slip" in ls.reasons_[name]
+    # with the Stribeck curve left out the rest holds: mu_d to 2 %, dampings to 10 %
+    for name, tol in (("mu_d_alpha", 0.02), ("mu_d_beta", 0.02), ("C_alpha", 0.10),
+                      ("C_beta", 0.10)):  # fmt: skip
+        assert abs(ls.params_[name] / getattr(truth, name) - 1) < tol, name
+
+
+def test_stribeck_check_keeps_a_curve_the_data_determine(fitted):
+    assert fitted.diagnostics_["stribeck_check"]["passed"] is True

@@ -7,6 +7,7 @@ import typer
 from calib.cli.calibrate import calibrate_command, validate_command
 from calib.cli.estimate import estimate_command
 from calib.cli.inspect import inspect_command
+from calib.cli.recalibrate import history_command, recalibrate_command
 from calib.cli.simulate import simulate_command
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__)
@@ -15,6 +16,8 @@ app.command("simulate")(simulate_command)
 app.command("estimate")(estimate_command)
 app.command("calibrate")(calibrate_command)
 app.command("validate")(validate_command)
+app.command("recalibrate")(recalibrate_command)
+app.command("history")(history_command)
 
 
 @app.callback()

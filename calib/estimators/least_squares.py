@@ -32,7 +32,7 @@ from calib.estimators.diagnostics import (
     fit_percent,
 )
 from calib.estimators.equation import Samples, contact_ok, terms
-from calib.estimators.parameters import BOUNDS, ESTIMATED
+from calib.estimators.parameters import BOUNDS, ESTIMATED, METHOD_BIAS
 from calib.estimators.quantization import coarsen
 from calib.io.run import Run
 from calib.model.params import PlantParams
@@ -119,6 +119,8 @@ class LeastSquaresEstimator:
         quantization_check: refit with the encoders at twice their count, correct
             the estimate for the quantization bias and add its systematic std
             (calib/estimators/quantization.py).
+        method_bias: add the method's bias measured on simulated logs
+            (``parameters.METHOD_BIAS``) to the std, as a systematic floor.
     """
 
     sigma_s: float = 0.03
@@ -131,6 +133,7 @@ class LeastSquaresEstimator:
     cross_validate: bool = True
     stribeck_check: bool = True
     quantization_check: bool = True
+    method_bias: bool = True
 
     params_: dict[str, float] = field(init=False, default_factory=dict)
     std_: dict[str, float] = field(init=False, default_factory=dict)
@@ -236,9 +239,24 @@ class LeastSquaresEstimator:
             self.diagnostics_["stribeck_check"] = {**check, "passed": not why}
         if self.quantization_check:
             self._quantization_bias(runs, prior, frozen)
+        if self.method_bias:
+            self._method_bias()
         if self.cross_validate:
             self.diagnostics_["cross_validation"] = self._cross_validate(prep, prior, frozen)
         return self
+
+    def _method_bias(self) -> None:
+        """Add the method's measured bias (``METHOD_BIAS``) to the std, in quadrature."""
+        floors = {}
+        for n in ESTIMATED:
+            if self.identified_[n]:
+                floors[n] = METHOD_BIAS[n] * abs(self.params_[n])
+                self.std_[n] = float(np.hypot(self.std_[n], floors[n]))
+        if self.cov_ is not None:
+            for k, n in enumerate(self.cov_names_):
+                if n in floors:
+                    self.cov_[k, k] += floors[n] ** 2
+        self.diagnostics_["method_bias_std"] = floors
 
     def _stribeck_unstable(self, runs: Sequence[Run], prior: PlantParams,
                            frozen: set[str]) -> str:  # fmt: skip
@@ -251,7 +269,7 @@ class LeastSquaresEstimator:
         3 combined std (docs/estimators.md).
         """
         other = dataclasses.replace(
-            self, min_speed=1.5 * self.min_speed, quantization_check=False,
+            self, min_speed=1.5 * self.min_speed, quantization_check=False, method_bias=False,
             cross_validate=False, stribeck_check=False, frozen=tuple(sorted(frozen)),
         ).fit(runs, prior)  # fmt: skip
         self.diagnostics_["stribeck_check"] = {
@@ -341,8 +359,10 @@ class LeastSquaresEstimator:
         if not any(q for _, q in coarse):
             self.diagnostics_["quantization"] = {"applied": False, "why": "no quantized encoder"}
             return
-        ref = dataclasses.replace(self, quantization_check=False, cross_validate=False,
-                                  frozen=tuple(sorted(frozen)))  # fmt: skip
+        ref = dataclasses.replace(
+            self, quantization_check=False, cross_validate=False, method_bias=False,
+            frozen=tuple(sorted(frozen)),
+        )  # fmt: skip
         other = ref.fit([r for r, _ in coarse], prior)
         shift, systematic = {}, {}
         for n in ESTIMATED:

@@ -1,0 +1,112 @@
+"""``calib recalibrate`` and ``calib history``: thin layers over calib.jobs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from calib.cli.progress import progress_bar
+from calib.jobs.history import History, HistoryError
+from calib.jobs.recalibrate import EXIT_BAD_CONFIG, recalibrate
+from calib.validation.criteria import PAPER_ERROR
+
+
+def _default_db(params: Path) -> Path:
+    return params.with_name(params.name.split(".")[0] + ".history.sqlite")
+
+
+def recalibrate_command(
+    logs: Annotated[Path, typer.Option("--logs", help="folder of logs (searched recursively)")],
+    params: Annotated[Path, typer.Option(help="the parameter file in use (updated in place)")],
+    db: Annotated[
+        Path | None, typer.Option(help="history database (default: beside --params)")
+    ] = None,
+    map: Annotated[Path | None, typer.Option("--map", help="mapping file (YAML)")] = None,
+    min_change: Annotated[
+        float, typer.Option(help="update when a parameter moved by more std than this")
+    ] = 3.0,
+    tracking_threshold: Annotated[
+        float, typer.Option(help="update when logged max |theta_d - theta| exceeds this, rad")
+    ] = PAPER_ERROR,
+    estimator: Annotated[str, typer.Option(help="ls, ekf or both")] = "ls",
+    draws: Annotated[int, typer.Option(help="validation plants drawn")] = 20,
+    report: Annotated[Path | None, typer.Option(help="write a report here")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
+    seed: Annotated[int, typer.Option(help="seed of draws and sensor noise")] = 0,
+    quiet: Annotated[bool, typer.Option("--quiet", help="no progress bars")] = False,
+) -> None:
+    """Recalibrate from the new logs in a folder; update the file if needed and valid.
+
+    Exit codes: 0 nothing to do, no change needed, or updated; 1 an update was
+    needed but failed validation (alert); 2 bad configuration; 3 another job holds
+    the lock on this parameter file.
+    """
+    db = db or _default_db(params)
+    with progress_bar(quiet) as bar:
+        r = recalibrate(logs, params, db, map, min_change, tracking_threshold, estimator,
+                        draws, seed, bar)  # fmt: skip
+    if report is not None and r.calibration is not None and r.calibration.validation:
+        try:
+            from calib.report import write_calibration_report
+        except ImportError:
+            typer.echo("warning: reports are not available yet", err=True)
+        else:
+            write_calibration_report(r.calibration, report, db=db)
+    if as_json:
+        typer.echo(json.dumps(r.as_dict(), indent=2))
+    else:
+        typer.echo(f"{r.decision}: {r.reason}")
+        for s in r.skipped:
+            typer.echo(f"skipped: {s['error']}")
+    if r.exit_code != 0 and not as_json:
+        typer.echo(f"error: {r.reason}", err=True)
+    for s in r.skipped:
+        typer.echo(f"skipped: {s['error']}", err=True)
+    raise typer.Exit(r.exit_code)
+
+
+def history_rows(db: Path, param: str | None = None) -> dict[str, Any]:
+    """Jobs and per-parameter batch estimates, the updates marked (the --json object)."""
+    with History(db) as h:
+        jobs = h.jobs()
+        est = h.estimates(param=param, scope="batch")
+        logs = h.logs()
+    return {"jobs": jobs, "estimates": est, "logs": logs}
+
+
+def history_command(
+    db: Annotated[Path, typer.Option(help="history database")],
+    param: Annotated[str | None, typer.Option(help="only this parameter")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
+) -> None:
+    """Past recalibration jobs and estimates per parameter; updates marked with '*'."""
+    if not db.exists():
+        typer.echo(f"error: {db}: no such history database", err=True)
+        raise typer.Exit(EXIT_BAD_CONFIG)
+    try:
+        rows = history_rows(db, param)
+    except HistoryError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(EXIT_BAD_CONFIG) from None
+    if as_json:
+        typer.echo(json.dumps(rows, indent=2))
+        return
+    typer.echo(f"{'job':>4} {'started (UTC)':<21} {'decision':<18} reason")
+    for j in rows["jobs"]:
+        mark = "*" if j["decision"] == "updated" else " "
+        typer.echo(f"{j['id']:>4}{mark}{j['started_utc']:<21} {j['decision']:<18} {j['reason']}")
+    by_param: dict[str, list[dict]] = {}
+    for e in rows["estimates"]:
+        by_param.setdefault(e["param"], []).append(e)
+    decisions = {j["id"]: j["decision"] for j in rows["jobs"]}
+    for name, es in by_param.items():
+        typer.echo(f"\n{name}")
+        typer.echo(f"  {'job':>4} {'current':>12} {'estimate':>12} {'std':>10}  identified")
+        for e in es:
+            mark = "*" if decisions.get(e["job_id"]) == "updated" else " "
+            sd = "-" if e["std"] is None else f"{e['std']:.3g}"
+            typer.echo(f"  {e['job_id']:>4}{mark}{e['current']:12.6g} {e['value']:12.6g} "
+                       f"{sd:>10}  {'yes' if e['identified'] else 'no'}")  # fmt: skip
