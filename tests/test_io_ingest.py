@@ -377,3 +377,23 @@ def test_ros2_joint_order_change_mid_bag_is_decoded_right(tmp_path):
     run = read_run(path)
     for c in ("theta", "phi_alpha", "phi_beta", "tau_m_alpha", "tau_m_beta"):
         np.testing.assert_array_equal(run.data[c], sig[c])  # CDR float64: exact
+
+
+def test_static_test_csv_without_link_encoder(tmp_path):
+    """DATA.md: theta is a motion-log channel; a static test (f_tip, d_tip, d_axial) may
+    omit it, and inspect says what the log can serve."""
+    import pandas as pd
+
+    from calib.io import read_run
+    from calib.io.summary import summarize
+
+    p = tmp_path / "static.csv"
+    n = 50
+    pd.DataFrame({"t": np.arange(n) * 0.1, "f_tip": np.linspace(0, 20, n),
+                  "d_tip": np.linspace(0, 7e-4, n), "d_axial": np.linspace(0, 4e-5, n)}
+                 ).to_csv(p, index=False)  # fmt: skip
+    run = read_run(p)
+    assert "theta" not in run.data and run.data["f_tip"].iloc[-1] == 20.0
+    uses = summarize(run)["uses"]
+    assert uses["static"]["ok"], uses["static"]
+    assert not uses["friction"]["ok"] and "theta" in uses["friction"]["why"]

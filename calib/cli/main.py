@@ -7,6 +7,7 @@ import typer
 from calib.cli.calibrate import calibrate_command, validate_command
 from calib.cli.estimate import estimate_command
 from calib.cli.inspect import inspect_command
+from calib.cli.measure import measure_app
 from calib.cli.recalibrate import history_command, recalibrate_command
 from calib.cli.simulate import simulate_command
 
@@ -18,6 +19,7 @@ app.command("calibrate")(calibrate_command)
 app.command("validate")(validate_command)
 app.command("recalibrate")(recalibrate_command)
 app.command("history")(history_command)
+app.add_typer(measure_app, name="measure")
 
 
 @app.callback()

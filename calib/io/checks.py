@@ -67,7 +67,10 @@ def check_data(path: Path, data: pd.DataFrame, required: Iterable[str] = REQUIRE
     Raises:
         LogError: on the first problem found.
     """
+    static_test = "f_tip" in data.columns and "d_tip" in data.columns
     for name in required:
+        if name == "theta" and static_test:
+            continue  # DATA.md: theta is a motion-log channel; a static test may omit it
         if name not in data.columns:
             have = ", ".join(map(str, data.columns)) or "none"
             raise LogError(path, name, f"missing channel (channels present: {have})")

@@ -15,6 +15,8 @@ WINDOW_S = 0.5  # displacement window for the direction of motion (2 counts: 1.3
 def _motion(run: Run) -> tuple[np.ndarray, float]:
     """Direction of motion per sample (+1, -1, 0 at rest) from the link encoder."""
     t = run.data["t"].to_numpy()
+    if "theta" not in run.data:  # a static test without the link encoder: no motion seen
+        return np.zeros(t.size), 0.0
     theta = run.data["theta"].to_numpy()
     steps = np.abs(np.diff(theta))
     steps = steps[steps > 0]
