@@ -177,7 +177,9 @@ def read_csv(path: Path, mapping: Mapping = IDENTITY) -> Run:
     except (OSError, EOFError, zlib.error, UnicodeDecodeError, pd.errors.ParserError) as exc:
         raise LogError(path, "file", f"unreadable CSV ({type(exc).__name__}: {exc})") from exc
     except pd.errors.EmptyDataError:
-        table = pd.DataFrame(columns=keep)
+        raise LogError(path, "file", "no data rows after the header") from None
+    if len(table) == 0:
+        raise LogError(path, "file", "no data rows after the header")
     data = pd.DataFrame(
         {c: mapping.to_si(c, _numeric_column(path, c, table[col])) for c, col in sources.items()},
         index=None,

@@ -153,15 +153,21 @@ def _measured_values(measurements: dict[str, Any]) -> tuple[dict[str, float], di
 
 def _stribeck_consistency(current: ParameterFile, values: dict[str, float],
                           identified: dict[str, bool]) -> dict[str, float]:  # fmt: skip
-    """mu_s for worms whose mu_d moved past an unidentified mu_s (prior ratio kept)."""
+    """mu_s for worms whose mu_d was identified and mu_s was not: the ratio is kept.
+
+    The Stribeck excess is not seen in closed-loop logs (docs/estimators.md), but
+    ``mu_s < mu_d`` is not physical, and leaving mu_s behind on every update would
+    erode the Stribeck excess toward zero (measured in the five-day test: the ratio
+    went from 1.2 to 1.01). The assumption is that drift (temperature, wear) scales
+    the friction curve; the file's ``not_identified`` reason says so.
+    """
     out = {}
     for worm in ("alpha", "beta"):
         s, d = f"mu_s_{worm}", f"mu_d_{worm}"
         if identified.get(s) or d not in values:
             continue
-        if getattr(current.plant, s) < values[d]:
-            ratio = getattr(current.plant, s) / getattr(current.plant, d)
-            out[s] = float(values[d] * max(ratio, 1.0))
+        ratio = getattr(current.plant, s) / getattr(current.plant, d)
+        out[s] = float(values[d] * max(ratio, 1.0))
     return out
 
 
@@ -192,7 +198,7 @@ def propose(runs: Sequence[Run], paths: Sequence[Path], current: ParameterFile,
     reasons = {n: r for n, r in est["reasons"].items() if not est["identified"].get(n)}
     for n in derived:
         reasons[n] = (f"{reasons.get(n, 'not identified')}; scaled with the new mu_d at the "
-                      "prior mu_s/mu_d ratio (mu_s below mu_d is not physical)")  # fmt: skip
+                      "file's mu_s/mu_d ratio (the Stribeck shape is kept)")  # fmt: skip
     result = CalibrationResult(
         candidate=dataclasses.replace(current, plant=plant), current=current, updated=updated,
         std=std, reasons=reasons, estimates=est, measurements=measurements, validation=None,

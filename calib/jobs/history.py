@@ -127,7 +127,11 @@ class History:
             self.db.execute("PRAGMA foreign_keys=ON")
             self._migrate()
         except sqlite3.DatabaseError as exc:
+            self.__exit__()
             raise HistoryError(f"{self.path}: not a usable history database ({exc})") from None
+        except HistoryError:
+            self.__exit__()
+            raise
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -237,7 +241,7 @@ class History:
             )  # fmt: skip
             jid = int(cur.lastrowid)
             c.executemany(
-                "INSERT OR IGNORE INTO logs (sha256, path, job_id, status, error, duration_s, "
+                "INSERT INTO logs (sha256, path, job_id, status, error, duration_s, "
                 "max_tracking_error_rad) VALUES (?, ?, ?, ?, ?, ?, ?)",
                 [(g["sha256"], g["path"], jid, g["status"], g.get("error"),
                   g.get("duration_s"), g.get("max_tracking_error_rad")) for g in job.logs],

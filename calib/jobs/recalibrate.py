@@ -225,7 +225,9 @@ def _job(logs_dir, params, db, mapping, min_change, tracking_threshold, estimato
                 progress("reading logs", k, len(new))
             try:
                 run = read_run(p, mp)
-            except LogError as exc:
+            except Exception as exc:  # a bad log is skipped, never fatal
+                if not isinstance(exc, LogError):
+                    exc = LogError(p, "file", f"unreadable ({type(exc).__name__}: {exc})")
                 skipped.append({"file": str(p), "error": str(exc)})
                 log_rows.append({"sha256": sha, "path": str(p), "status": "skipped",
                                  "error": str(exc)})  # fmt: skip
