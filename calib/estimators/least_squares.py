@@ -103,6 +103,9 @@ class LeastSquaresEstimator:
 
     Args:
         sigma_s: width of the Gaussian filter, s (docs/estimators.md).
+        max_samples_per_run: thin a long run's samples evenly to at most this many
+            (a 10-minute log has ~45 000 after ``decimate``; its independent
+            information is ~T / (2.5 sigma_s) = 8000 samples, so 12 000 lose little).
         decimate: use every n-th sample (the filtered residuals are correlated
             over the filter's width anyway; the covariance accounts for the rest).
         min_speed: link speed (rad/s) below which a sample is not used.
@@ -125,6 +128,7 @@ class LeastSquaresEstimator:
 
     sigma_s: float = 0.03
     decimate: int = 8
+    max_samples_per_run: int = 12000
     min_speed: float = 0.004
     stop_guard_s: float = 0.1
     max_rel_std: float = 0.25
@@ -149,6 +153,7 @@ class LeastSquaresEstimator:
         parts: list[Samples] = []
         idx, ts = [], []
         su, sm, sv, sa = [], [], [], []
+        thin: list[float] = []
         for i, run in enumerate(runs):
             d = run.data
             kin = differentiate(run, prior, self.sigma_s)
@@ -186,6 +191,15 @@ class LeastSquaresEstimator:
             if lost is not None:  # a worm off its leading flank: not case I
                 ok &= ~_dilate(lost, n // 2)
             ok &= np.arange(ok.size) % self.decimate == 0
+            n_ok = int(ok.sum())
+            cap = self.max_samples_per_run
+            if cap and n_ok > cap:  # thin evenly: the information is in ~T/(2.5 sigma_s)
+                keep = np.flatnonzero(ok)[np.linspace(0, n_ok - 1, cap).round().astype(int)]
+                ok = np.zeros_like(ok)
+                ok[keep] = True
+                thin.append(n_ok / cap)
+            else:
+                thin.append(1.0)
             parts.append(x.take(ok))
             idx.append(np.full(int(ok.sum()), i))
             ts.append(d["t"].to_numpy()[ok])
@@ -194,6 +208,7 @@ class LeastSquaresEstimator:
         cat = Samples(*(np.concatenate([getattr(p, f) for p in parts]) for f in
                         ("tau_u", "tau_m_alpha", "tau_m_beta", "theta_dot", "theta_ddot")),
                       single=parts[0].single)  # fmt: skip
+        self._thin = float(np.max(thin))  # extra spacing of the kept samples (HAC lags)
         return _Prepared(cat, float(np.median(su)), float(np.median(sm)), float(np.max(sv)),
                          float(np.max(sa)), np.concatenate(idx), np.concatenate(ts))  # fmt: skip
 
@@ -446,7 +461,7 @@ class LeastSquaresEstimator:
         self._tau = integrated_autocorrelation(sol.fun)
         # filtered residuals are correlated over the filter's width (and model error is
         # not white): heteroscedasticity- and autocorrelation-consistent covariance
-        lags = int(np.ceil(4 * self.sigma_s * 600.0 / self.decimate))
+        lags = int(np.ceil(4 * self.sigma_s * 600.0 / (self.decimate * self._thin)))
         cov = hac_covariance(sol.jac, sol.fun, lags) * dof / max(dof - 0, 1)
         return est, cov, names, mask, resid_var, sol
 
