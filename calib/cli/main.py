@@ -9,6 +9,7 @@ from calib.cli.estimate import estimate_command
 from calib.cli.inspect import inspect_command
 from calib.cli.measure import measure_app
 from calib.cli.recalibrate import history_command, recalibrate_command
+from calib.cli.report import report_command
 from calib.cli.simulate import simulate_command
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__)
@@ -19,6 +20,7 @@ app.command("calibrate")(calibrate_command)
 app.command("validate")(validate_command)
 app.command("recalibrate")(recalibrate_command)
 app.command("history")(history_command)
+app.command("report")(report_command)
 app.add_typer(measure_app, name="measure")
 
 

@@ -46,11 +46,31 @@ def prediction_check(run: Run, plant: PlantParams, controller: ParameterFile,
     Returns ``fit_percent`` (None if no rest point in the held-out part), the
     window's start and length (s) and the rms error (rad).
     """
+    tr = prediction_traces(run, plant, controller, holdout, max_s)
+    if tr is None:
+        return {"fit_percent": None, "why": "no moment of rest in the held-out part"}
+    th, pred = tr["theta"], tr["theta_hat"]
+    return {
+        "fit_percent": fit_percent(th, pred),
+        "start_s": tr["start_s"],
+        "duration_s": tr["duration_s"],
+        "rms_error_rad": float(np.sqrt(np.mean((th - pred) ** 2))),
+    }
+
+
+def prediction_traces(run: Run, plant: PlantParams, controller: ParameterFile,
+                      holdout: float = 0.3, max_s: float = 60.0) -> dict | None:  # fmt: skip
+    """The traces behind :func:`prediction_check` (for plots), or None without a rest point.
+
+    Returns ``t`` (s from the log's start), ``theta`` (logged) and ``theta_hat``
+    (the open-loop prediction) over the held-out window, and ``start_s``,
+    ``duration_s`` of that window.
+    """
     d = run.data
     t = d["t"].to_numpy()
     k0 = _rest_start(run, t[0] + (1.0 - holdout) * (t[-1] - t[0]))
     if k0 is None or "tau_m_alpha" not in d:
-        return {"fit_percent": None, "why": "no moment of rest in the held-out part"}
+        return None
     k1 = int(np.searchsorted(t, t[k0] + max_s))
     seg = d.iloc[k0:k1]
     single = "tau_m_beta" not in seg
@@ -66,8 +86,9 @@ def prediction_check(run: Run, plant: PlantParams, controller: ParameterFile,
     res = simulate(plant, ctrl, profile, len(seg) / rate, cfg, seed=0, open_loop_torques=tm)
     pred = res.truth["theta_true"].to_numpy()[: len(seg)]
     return {
-        "fit_percent": fit_percent(th[: pred.size], pred),
+        "t": seg["t"].to_numpy()[: pred.size] - t[0],
+        "theta": th[: pred.size],
+        "theta_hat": pred,
         "start_s": float(t[k0] - t[0]),
         "duration_s": float(pred.size / rate),
-        "rms_error_rad": float(np.sqrt(np.mean((th[: pred.size] - pred) ** 2))),
     }

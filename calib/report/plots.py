@@ -1,0 +1,420 @@
+"""The report's plots: matplotlib on the Agg canvas, returned as PNG bytes.
+
+No pyplot and no global backend switch: each figure is a bare
+:class:`matplotlib.figure.Figure` on its own Agg canvas, so making a report
+never touches the caller's matplotlib state. The PNG carries no metadata (no
+``Software`` text with the library's web address).
+"""
+
+from __future__ import annotations
+
+import io
+import itertools
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from numpy.typing import NDArray
+
+DPI = 100
+NEW, OLD, DATA, REF = "#1f5fa8", "#c0392b", "#555555", "#e08e0b"
+ALPHA_C, BETA_C = "#1f5fa8", "#2e8b57"
+
+
+def _figure(w: float, h: float) -> Figure:
+    fig = Figure(figsize=(w, h), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def png(fig: Figure) -> bytes:
+    """The figure as PNG bytes (no metadata)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=DPI, metadata={"Software": None})
+    return buf.getvalue()
+
+
+def thin(n: int, most: int = 4000) -> NDArray[np.int64]:
+    """At most ``most`` evenly spread indices of ``n`` samples (plots need no more)."""
+    if n <= most:
+        return np.arange(n)
+    return np.unique(np.linspace(0, n - 1, most).astype(np.int64))
+
+
+def _grid(ax) -> None:
+    ax.grid(True, color="#dddddd", linewidth=0.6)
+
+
+def torque_fit(
+    x: NDArray, measured: NDArray, model: NDArray, xlabel: str, fit: float, old_fit: float | None
+) -> bytes:
+    """Measured link torque (eq 7's right-hand side) against the model, in time and 1:1."""
+    fig = _figure(11, 3.8)
+    a, b = fig.subplots(1, 2, width_ratios=[2.2, 1])
+    k = thin(x.size)
+    a.plot(
+        x[k],
+        measured[k],
+        "o",
+        ms=3.5,
+        mfc="none",
+        mec=DATA,
+        mew=0.6,
+        label="measured (eq 7 right-hand side)",
+    )
+    a.plot(x[k], model[k], ".", ms=1.6, color=NEW, label=f"new model, fit {fit:.1f} %")
+    if old_fit is not None:
+        a.set_title(f"previous file on the same samples: fit {old_fit:.1f} %", fontsize=9)
+    a.set_xlabel(xlabel)
+    a.set_ylabel("link torque (N m)")
+    a.legend(loc="upper right", fontsize=8, markerscale=4)
+    _grid(a)
+    b.plot(measured[k], model[k], ".", ms=2.0, color=NEW)
+    lo = float(min(measured.min(), model.min()))
+    hi = float(max(measured.max(), model.max()))
+    b.plot([lo, hi], [lo, hi], "-", color="black", lw=0.8)
+    b.set_xlabel("measured (N m)")
+    b.set_ylabel("model J_T θ̈ + C_T θ̇ (N m)")
+    b.set_title("new model against measured", fontsize=9)
+    _grid(b)
+    return png(fig)
+
+
+def position_prediction(traces: Sequence[dict[str, Any]]) -> bytes:
+    """Held-out theta: logged against the open-loop predictions (one panel per log)."""
+    n = len(traces)
+    fig = _figure(11, 2.8 * n)
+    axes = np.atleast_1d(fig.subplots(n, 1, squeeze=False)[:, 0])
+    for ax, tr in zip(axes, traces, strict=True):
+        t = tr["t"]
+        k = thin(t.size)
+        ax.plot(t[k], tr["theta"][k], "-", color=DATA, lw=1.6, label="logged θ")
+        ax.plot(
+            t[k],
+            tr["theta_hat"][k],
+            "-",
+            color=NEW,
+            lw=1.0,
+            label=f"new plant, fit {tr['fit_percent']:.1f} %",
+        )
+        if tr.get("theta_hat_old") is not None:
+            ax.plot(
+                t[k],
+                tr["theta_hat_old"][k],
+                "--",
+                color=OLD,
+                lw=1.0,
+                label=f"previous plant, fit {tr['old_fit_percent']:.1f} %",
+            )
+        lo = float(min(tr["theta"].min(), tr["theta_hat"].min()))
+        hi = float(max(tr["theta"].max(), tr["theta_hat"].max()))
+        pad = 0.25 * max(hi - lo, 1e-4)
+        ax.set_ylim(lo - pad, hi + pad)  # a far-off previous prediction is clipped
+        ax.set_title(tr["log"], fontsize=9)
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel("θ (rad)")
+        ax.legend(loc="best", fontsize=8)
+        _grid(ax)
+    return png(fig)
+
+
+def residuals(
+    x: NDArray,
+    r: NDArray,
+    xlabel: str,
+    acf: NDArray,
+    ccf: dict[str, NDArray],
+    band: float,
+    lag_s: float,
+) -> bytes:
+    """Weighted residuals in time, their autocorrelation and input cross-correlations."""
+    fig = _figure(11, 6.5)
+    gs = fig.add_gridspec(2, 2)
+    a = fig.add_subplot(gs[0, :])
+    k = thin(x.size)
+    a.plot(x[k], r[k], ".", ms=2.0, color=DATA)
+    a.axhline(0.0, color="black", lw=0.8)
+    a.set_xlabel(xlabel)
+    a.set_ylabel("residual / predicted std")
+    a.set_title("weighted equation error of eq (7) under the new file", fontsize=9)
+    _grid(a)
+    b = fig.add_subplot(gs[1, 0])
+    lags = np.arange(acf.size)
+    b.vlines(lags, 0.0, acf, color=NEW, lw=2)
+    b.plot(lags, acf, "o", ms=3, color=NEW)
+    b.axhspan(-band, band, color=REF, alpha=0.25, label=f"99 % band ±{band:.3f}")
+    b.axhline(0.0, color="black", lw=0.6)
+    b.set_xlabel(f"lag (used samples, {1e3 * lag_s:.1f} ms each)")
+    b.set_ylabel("autocorrelation")
+    b.legend(loc="upper right", fontsize=8)
+    _grid(b)
+    c = fig.add_subplot(gs[1, 1])
+    styles = ((NEW, "o-"), (BETA_C, "s--"), (OLD, "^:"))
+    for (name, v), (col, st) in zip(ccf.items(), styles, strict=False):
+        lag = np.arange(v.size) - v.size // 2
+        c.plot(lag, v, st, ms=2.5, lw=0.8, color=col, mfc="none", label=name)
+    c.axhspan(-band, band, color=REF, alpha=0.25, label="99 % band")
+    c.axhline(0.0, color="black", lw=0.6)
+    c.set_xlabel("lag (used samples)")
+    c.set_ylabel("cross-correlation with the input")
+    c.legend(loc="upper right", fontsize=8)
+    _grid(c)
+    return png(fig)
+
+
+def stribeck(curves: dict[str, dict[str, Any]], v_mm: NDArray) -> bytes:
+    """mu(v) per worm: new and previous curves, apparent friction per speed bin."""
+    worms = list(curves)
+    fig = _figure(11, 3.8)
+    axes = np.atleast_1d(fig.subplots(1, len(worms), squeeze=False)[0])
+    for ax, w in zip(axes, worms, strict=True):
+        c = curves[w]
+        ax.plot(v_mm, c["new"], "-", color=NEW, lw=1.6, label="new file")
+        if c.get("old") is not None:
+            ax.plot(v_mm, c["old"], "--", color=OLD, lw=1.2, label="previous file")
+        pts = c.get("points") or []
+        if pts:
+            ax.errorbar(
+                [p["v_mm_s"] for p in pts],
+                [p["mu"] for p in pts],
+                yerr=[p["mu_std"] or 0.0 for p in pts],
+                fmt="o",
+                ms=4,
+                color=DATA,
+                capsize=2,
+                label="apparent μ per speed bin (logs)",
+            )
+        if c.get("v_min_mm_s") is not None:
+            ax.axvspan(v_mm[0], c["v_min_mm_s"], color="#eeeeee", label="below the slowest sample")
+        ax.set_xscale("log")
+        ax.set_xlabel("worm sliding speed v (mm/s)")
+        ax.set_ylabel("μ")
+        ax.set_title(f"{w} worm", fontsize=10)
+        ax.legend(loc="best", fontsize=8)
+        _grid(ax)
+    return png(fig)
+
+
+def _pieces(t: NDArray) -> list[slice]:
+    """Stretches where t increases (several logs filtered in a row restart their time)."""
+    cut = np.flatnonzero(np.diff(t) < 0) + 1
+    edges = [0, *cut.tolist(), t.size]
+    return [slice(a, b) for a, b in itertools.pairwise(edges)]
+
+
+def ekf(traj: dict[str, dict[str, Any]]) -> bytes:
+    """The EKF's parameter trajectories with their ±1 std band and the files' values."""
+    names = list(traj)
+    cols = 2 if len(names) > 1 else 1
+    rows = (len(names) + cols - 1) // cols
+    fig = _figure(11, 2.9 * rows)
+    axes = np.asarray(fig.subplots(rows, cols, squeeze=False)).ravel()
+    for ax, n in zip(axes, names, strict=False):
+        d = traj[n]
+        t, v = np.asarray(d["t"]), np.asarray(d["value"])
+        sd = np.asarray(d["std"]) if d.get("std") is not None else None
+        for i, s in enumerate(_pieces(t)):
+            ax.plot(t[s], v[s], "-", color=NEW, lw=1.4, label="EKF estimate" if i == 0 else None)
+            if sd is not None:
+                ax.fill_between(
+                    t[s],
+                    v[s] - sd[s],
+                    v[s] + sd[s],
+                    color=NEW,
+                    alpha=0.15,
+                    label="±1 std" if i == 0 else None,
+                )
+        if d.get("new") is not None:
+            ax.axhline(d["new"], color=NEW, ls=":", lw=1.0, label="new file")
+        if d.get("previous") is not None:
+            ax.axhline(d["previous"], color=OLD, ls="--", lw=1.0, label="previous file")
+        title = n + ("" if d.get("identified", True) else " (not offered as an estimate)")
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("t in the log (s)")
+        ax.legend(loc="best", fontsize=7)
+        _grid(ax)
+    for ax in axes[len(names) :]:
+        ax.set_visible(False)
+    return png(fig)
+
+
+def backlash(loops: dict[str, dict[str, Any]]) -> bytes:
+    """The hysteresis loop theta vs phi/N per worm, and the deviation with the fitted flanks."""
+    fig = _figure(11, 4.2)
+    a, b = fig.subplots(1, 2)
+    for w, d in loops.items():
+        col = ALPHA_C if w == "alpha" else BETA_C
+        k = thin(d["x"].size, 6000)
+        a.plot(d["x"][k], d["theta"][k], "-", lw=0.7, color=col, label=f"{w} worm")
+        b.plot(d["x"][k], d["e"][k] * 1e3, "-", lw=0.7, color=col, label=f"{w}: θ - φ/N")
+        if d.get("b") is not None:
+            for sgn in (-1, 1):
+                b.axhline((d["c"] + sgn * 0.5 * d["b"]) * 1e3, color=col, ls="--", lw=1.0)
+    a.set_xlabel("worm angle over N, φ/N (rad)")
+    a.set_ylabel("link angle θ (rad)")
+    a.set_title("hysteresis loop", fontsize=9)
+    a.legend(loc="best", fontsize=8)
+    _grid(a)
+    b.set_xlabel("worm angle over N, φ/N (rad)")
+    b.set_ylabel("lost motion θ - φ/N (mrad)")
+    b.set_title("deviation; dashed: fitted flanks c ± b/2", fontsize=9)
+    b.legend(loc="best", fontsize=8)
+    _grid(b)
+    return png(fig)
+
+
+def static(
+    f: NDArray,
+    shares: dict[str, NDArray],
+    slopes: dict[str, float],
+    table3: Sequence[tuple[float, float, float, float]],
+) -> bytes:
+    """Tip deflection against tip force per share, the fitted lines and Table 3."""
+    fig = _figure(11, 4.2)
+    ax = fig.subplots(1, 1)
+    colors = {"total": DATA, "end_float": NEW, "link": BETA_C}
+    labels = {"total": "total", "end_float": "end-float (L Δθ)", "link": "link/shaft"}
+    k = thin(f.size)
+    fl = np.linspace(float(f.min()), float(f.max()), 50)
+    for key, y in shares.items():
+        ax.plot(f[k], y[k] * 1e3, ".", ms=2, color=colors[key], alpha=0.5)
+        ax.plot(
+            fl,
+            slopes[key] * fl,
+            "-",
+            color=colors[key],
+            lw=1.3,
+            label=f"{labels[key]}: {slopes[key]:.4f} mm/N",
+        )
+    col = {1: "total", 2: "end_float", 3: "link"}
+    for j, key in col.items():
+        ax.plot(
+            [r[0] for r in table3],
+            [r[j] * 1e3 for r in table3],
+            "D",
+            ms=7,
+            mfc="none",
+            mec=colors[key],
+            mew=1.6,
+            label="paper Table 3 (L = 0.4 m)" if j == 1 else None,
+        )
+    ax.axhline(0.0, color="black", lw=0.6)
+    ax.axvline(0.0, color="black", lw=0.6)
+    ax.set_xlabel("tip force f_tip (N)")
+    ax.set_ylabel("tip deflection (mm)")
+    ax.legend(loc="upper left", fontsize=8)
+    _grid(ax)
+    return png(fig)
+
+
+def closed_loop(sims: dict[str, Any], criterion: float) -> bytes:
+    """Eq (21) then release on the new plant: user torque, tracking error, torques, forces.
+
+    The tracking errors of both files share one panel; torques and contact forces
+    get one column per file (overlaid, the chattering torques hide each other).
+    """
+    tags = list(sims)
+    label = {"new": "new file", "old": "previous file"}
+    fig = _figure(11, 9.5)
+    gs = fig.add_gridspec(4, len(tags), height_ratios=[0.7, 1, 1, 1])
+    first = sims[tags[0]]
+    a0 = fig.add_subplot(gs[0, :])
+    a0.plot(first["t"], first["tau_u"], "-", color=DATA, lw=1.0)
+    a0.set_ylabel("τ_u (N m)")
+    a0.set_title("user torque: eq (21) for two periods, then released", fontsize=9)
+    a1 = fig.add_subplot(gs[1, :], sharex=a0)
+    for tag in tags:
+        s = sims[tag]
+        a1.plot(
+            s["t"],
+            s["error"] * 1e3,
+            "-" if tag == "new" else "--",
+            color=NEW if tag == "new" else OLD,
+            lw=0.9,
+            label=f"{label[tag]}: max {1e3 * s['max_error']:.3f} mrad",
+        )
+    for sgn in (-1, 1):
+        a1.axhline(
+            sgn * criterion * 1e3,
+            color=REF,
+            ls=":",
+            lw=1.2,
+            label=f"criterion ±{1e3 * criterion:g} mrad" if sgn > 0 else None,
+        )
+    a1.set_ylabel("θ_d - θ (mrad)")
+    a1.legend(loc="upper right", fontsize=7, ncol=3)
+    torque_axes, force_axes = [], []
+    for j, tag in enumerate(tags):
+        s = sims[tag]
+        at = fig.add_subplot(gs[2, j], sharex=a0, sharey=torque_axes[0] if torque_axes else None)
+        af = fig.add_subplot(gs[3, j], sharex=a0, sharey=force_axes[0] if force_axes else None)
+        at.plot(s["t"], s["tau_a"], "-", color=ALPHA_C, lw=0.5, label="α")
+        at.plot(s["t"], s["tau_b"], "-", color=BETA_C, lw=0.5, label="β")
+        af.plot(s["t"], s["F_Na"], "-", color=ALPHA_C, lw=0.5, label="F_Nα")
+        af.plot(s["t"], s["F_Nb"], "-", color=BETA_C, lw=0.5, label="F_Nβ")
+        af.axhline(0.0, color="black", lw=0.6)
+        at.set_title(f"motor torques, {label[tag]}", fontsize=9)
+        af.set_title(f"contact forces, {label[tag]}", fontsize=9)
+        af.set_xlabel("t (s)")
+        if j == 0:
+            at.set_ylabel("motor torque (N m)")
+            af.set_ylabel("contact force (N)")
+        at.legend(loc="upper right", fontsize=7)
+        af.legend(loc="upper right", fontsize=7)
+        torque_axes.append(at)
+        force_axes.append(af)
+    for ax in (a0, a1, *torque_axes, *force_axes):
+        _grid(ax)
+    return png(fig)
+
+
+def history(series: dict[str, dict[str, Any]]) -> bytes:
+    """Batch estimate per job with ±1 std, the value in use, updates marked."""
+    names = list(series)
+    cols = min(3, len(names))
+    rows = (len(names) + cols - 1) // cols
+    fig = _figure(11, 2.5 * rows)
+    axes = np.asarray(fig.subplots(rows, cols, squeeze=False)).ravel()
+    for ax, n in zip(axes, names, strict=False):
+        s = series[n]
+        job = np.asarray(s["job"], dtype=float)
+        val = np.asarray(s["value"], dtype=float)
+        sd = np.array([np.nan if x is None else x for x in s["std"]], dtype=float)
+        ident = np.asarray(s["identified"], dtype=bool)
+        if ident.any():
+            ax.errorbar(
+                job[ident],
+                val[ident],
+                yerr=np.nan_to_num(sd[ident]),
+                fmt="o",
+                ms=4,
+                color=NEW,
+                capsize=2,
+                label="estimate ±1 std",
+            )
+        if (~ident).any():
+            ax.plot(
+                job[~ident], val[~ident], "o", ms=4, mfc="none", color=DATA, label="not identified"
+            )
+        ax.step(job, s["current"], where="mid", color=OLD, lw=1.0, ls="--", label="value in use")
+        for i, j in enumerate(s["updated_jobs"]):
+            ax.axvspan(
+                j - 0.12,
+                j + 0.12,
+                color=REF,
+                alpha=0.2,
+                lw=0,
+                zorder=0,
+                label="file updated" if i == 0 else None,
+            )
+        ax.set_title(n, fontsize=9)
+        ax.set_xlabel("job")
+        ax.set_xticks(sorted(set(job.astype(int).tolist())))
+        ax.set_xlim(float(job.min()) - 0.5, float(job.max()) + 0.5)
+        _grid(ax)
+    axes[0].legend(loc="best", fontsize=7)
+    for ax in axes[len(names) :]:
+        ax.set_visible(False)
+    return png(fig)
