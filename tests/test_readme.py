@@ -32,8 +32,13 @@ def test_readme_main_command_runs(tmp_path, monkeypatch):
     out = tmp_path / "new.yaml"
     k = args.index("--out")
     args[k + 1] = str(out)
+    report = tmp_path / "report.html"
+    if "--report" in args:
+        args[args.index("--report") + 1] = str(report)
     result = CliRunner().invoke(app, [*args, "--quiet"])
     assert result.exit_code == 0, result.output
     pf = load_params(out)
     assert pf.calibration["validation"]["passed"] is True
     assert pf.calibration["updated"]  # the worn log changes the Table 1 file
+    if "--report" in args:
+        assert report.stat().st_size > 10_000 and b"<img" in report.read_bytes()

@@ -87,8 +87,7 @@ def calibrate_command(
     except CalibrationInputError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(EXIT_BAD_INPUT) from None
-    if report is not None:
-        _write_report(r, report)
+    report_failed = report is not None and not _write_report(r, report)
     if as_json:
         typer.echo(json.dumps(r.as_dict(), indent=2))
     else:
@@ -100,15 +99,20 @@ def calibrate_command(
         raise typer.Exit(EXIT_VALIDATION_FAILED)
     if r.status == "forced":
         raise typer.Exit(EXIT_VALIDATION_FAILED)
+    if report_failed:
+        raise typer.Exit(EXIT_BAD_INPUT)
 
 
-def _write_report(r: CalibrationResult, path: Path) -> None:
+def _write_report(r: CalibrationResult, path: Path, db: Path | None = None) -> bool:
+    """Write the report; a failure is one line on stderr (the parameter file stands)."""
+    from calib.report import ReportInputError, write_calibration_report
+
     try:
-        from calib.report import write_calibration_report
-    except ImportError:  # the report arrives with its issue
-        typer.echo("warning: reports are not available yet", err=True)
-        return
-    write_calibration_report(r, path)
+        write_calibration_report(r, path, db=db)
+    except (ReportInputError, OSError) as exc:
+        typer.echo(f"error: report not written: {exc}", err=True)
+        return False
+    return True
 
 
 def _diag_cov(pf, names: list[str]) -> tuple[np.ndarray | None, list[str]]:

@@ -49,12 +49,9 @@ def recalibrate_command(
         r = recalibrate(logs, params, db, map, min_change, tracking_threshold, estimator,
                         draws, seed, bar)  # fmt: skip
     if report is not None and r.calibration is not None and r.calibration.validation:
-        try:
-            from calib.report import write_calibration_report
-        except ImportError:
-            typer.echo("warning: reports are not available yet", err=True)
-        else:
-            write_calibration_report(r.calibration, report, db=db)
+        from calib.cli.calibrate import _write_report
+
+        _write_report(r.calibration, report, db=db)
     if as_json:
         typer.echo(json.dumps(r.as_dict(), indent=2))
     else:
