@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from calib.estimators.breakaway import BreakawayEstimator
 from calib.estimators.ekf import TRACKED, DriftEKF
 from calib.estimators.least_squares import LeastSquaresEstimator
 from calib.estimators.parameters import ESTIMATED
@@ -50,6 +51,8 @@ def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls") -> 
         if ls.cov_ is not None and keep:
             out["cov"] = ls.cov_[np.ix_(keep, keep)].tolist()
             out["cov_names"] = [ls.cov_names_[k] for k in keep]
+    if estimator in ("ls", "both"):
+        _with_breakaway(out, runs, prior)
     if estimator in ("ekf", "both"):
         ekf = DriftEKF().fit(runs, prior)
         ekf_summary = {
@@ -77,3 +80,40 @@ def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls") -> 
                 if not out["identified"][n]:
                     out["reasons"].setdefault(n, "not estimated by the EKF (use ls or both)")
     return out
+
+
+def _with_breakaway(out: dict[str, Any], runs: Sequence[Run], prior: PlantParams) -> None:
+    """Combine the breakaway estimate of mu_s (eqs 11/13) with the least-squares one.
+
+    Both identified: inverse-variance weighted mean. Only the breakaway one: it is
+    the estimate. The covariance gains the breakaway variance for mu_s (no
+    correlation with the other parameters: separate data).
+    """
+    b = BreakawayEstimator().fit(runs, prior)
+    out["diagnostics"]["breakaway"] = {
+        "params": b.params_, "std": b.std_, "identified": b.identified_,
+        "reasons": b.reasons_, **b.diagnostics_,
+    }  # fmt: skip
+    for n in ("mu_s_alpha", "mu_s_beta"):
+        if not b.identified_[n]:
+            continue
+        vb, sb = b.params_[n], b.std_[n]
+        if out["identified"][n] and out["std"][n]:
+            vl, sl = out["params"][n], out["std"][n]
+            w = (1 / sb**2) / (1 / sb**2 + 1 / sl**2)
+            value, std = w * vb + (1 - w) * vl, float(np.sqrt(1 / (1 / sb**2 + 1 / sl**2)))
+        else:
+            value, std = vb, sb
+        out["params"][n], out["std"][n], out["identified"][n] = float(value), std, True
+        out["reasons"].pop(n, None)
+        names = list(out["cov_names"])
+        if n in names:
+            k = names.index(n)
+            out["cov"][k][k] = std**2
+        else:
+            size = len(names) + 1
+            cov = np.zeros((size, size))
+            if names:
+                cov[:-1, :-1] = np.asarray(out["cov"])
+            cov[-1, -1] = std**2
+            out["cov"], out["cov_names"] = cov.tolist(), [*names, n]

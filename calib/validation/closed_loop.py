@@ -26,7 +26,7 @@ from calib.model.params import ParameterFile, PlantParams
 from calib.sim.config import SimConfig
 from calib.sim.profiles import eq21, replay
 from calib.sim.simulate import simulate
-from calib.validation.criteria import PAPER_ERROR, RunCheck, check_run
+from calib.validation.criteria import DEADBAND, PAPER_ERROR, RunCheck, check_run
 from calib.validation.draws import draw_plants
 from calib.validation.prediction import prediction_check
 
@@ -66,6 +66,8 @@ def _inputs(logs: Sequence[Run], replay_s: float) -> list[tuple[str, Callable, f
     out: list[tuple[str, Callable, float]] = [("eq21", eq21_then_release, EQ21_S + RELEASE_S)]
     for i, run in enumerate(logs):
         d = run.data
+        if np.max(np.abs(d["tau_u"].to_numpy())) < 2 * DEADBAND:
+            continue  # no user in this log (a breakaway or static test): nothing to replay
         t = d["t"].to_numpy()
         keep = t - t[0] <= replay_s
         name = run.source.name if run.source is not None else f"log{i}"

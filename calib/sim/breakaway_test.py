@@ -1,0 +1,44 @@
+"""A simulated breakaway test: the joint at rest, the leader's torque ramped slowly.
+
+What a technician runs for ``mu_s`` (README, "Breakaway test"): user hands off,
+the follower holds ``follower`` N m into its flank, the leader ramps at ``ramp``
+N m/s from zero until the joint moves, then both stop; each direction a few
+times. The simulator has no controller in this mode (open-loop torques), so the
+ramp is stopped at 1.5 times the true threshold instead of at the detected
+motion; the estimator sees only the logged channels.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from calib.io.run import Run
+from calib.model import mechanics as mech
+from calib.model.params import ParameterFile, PlantParams
+from calib.sim.config import SimConfig
+from calib.sim.profiles import constant
+from calib.sim.simulate import simulate
+
+
+def breakaway_runs(plant: PlantParams, cycles: int = 3, follower: float = 0.15,
+                   ramp: float = 0.05, rest_s: float = 1.0, after_s: float = 0.3,
+                   rate_hz: float = 600.0, seed: int = 0) -> list[Run]:  # fmt: skip
+    """One run per event, ``cycles`` in each direction (seeded sensor noise)."""
+    runs = []
+    for c in range(cycles):
+        for direction in (-1, 1):
+            if direction < 0:
+                thr = float(mech.breakaway_threshold_alpha(plant, 0.0, -follower))
+            else:
+                thr = float(mech.breakaway_threshold_beta(plant, 0.0, follower))
+            peak = 1.5 * abs(thr)
+            n_ramp = int(peak / ramp * rate_hz)
+            lead = direction * np.r_[np.zeros(int(rest_s * rate_hz)), np.linspace(0, peak, n_ramp),
+                                     np.full(int(after_s * rate_hz), peak)]  # fmt: skip
+            fol = np.full(lead.size, direction * follower)
+            tm = np.stack([lead, fol], 1) if direction < 0 else np.stack([fol, lead], 1)
+            res = simulate(plant, ParameterFile(), constant(0.0), tm.shape[0] / rate_hz,
+                           SimConfig(), seed=seed + 2 * c + (direction > 0),
+                           open_loop_torques=tm, metadata={"test": "breakaway"})  # fmt: skip
+            runs.append(res.run)
+    return runs
