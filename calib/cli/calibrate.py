@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -10,6 +9,7 @@ import numpy as np
 import typer
 
 from calib.cli.inspect import EXIT_BAD_INPUT
+from calib.cli.jsonout import dumps
 from calib.cli.progress import progress_bar
 from calib.cli.simulate import DEFAULT_PARAMS
 from calib.estimators.api import ESTIMATORS
@@ -89,7 +89,7 @@ def calibrate_command(
         raise typer.Exit(EXIT_BAD_INPUT) from None
     report_failed = report is not None and not _write_report(r, report)
     if as_json:
-        typer.echo(json.dumps(r.as_dict(), indent=2))
+        typer.echo(dumps(r.as_dict()))
     else:
         typer.echo(_text(r))
     if r.status == "nothing_identified":
@@ -156,7 +156,7 @@ def validate_command(
                      progress=(lambda d, t: bar("validating", d, t)) if bar else None)  # fmt: skip
     result: dict[str, Any] = v.as_dict()
     if as_json:
-        typer.echo(json.dumps(result, indent=2))
+        typer.echo(dumps(result))
     else:
         typer.echo("\n".join(_validation_text(v)))
     if not v.passed:

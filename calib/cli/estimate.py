@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
 from calib.cli.inspect import EXIT_BAD_INPUT, EXIT_SOME_SKIPPED
+from calib.cli.jsonout import dumps
 from calib.cli.simulate import DEFAULT_PARAMS
 from calib.estimators.api import ESTIMATORS, estimate
 from calib.io.errors import LogError
@@ -57,7 +57,7 @@ def estimate_command(
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(EXIT_BAD_INPUT) from None
     if as_json:
-        typer.echo(json.dumps(result, indent=2))
+        typer.echo(dumps(result))
     else:
         typer.echo(_text(result))
     if loaded.skipped:

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
+from calib.cli.jsonout import dumps
 from calib.io.errors import LogError
 from calib.io.load import load_runs
 from calib.io.summary import summarize
@@ -64,7 +64,7 @@ def inspect_command(
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(EXIT_BAD_INPUT) from None
     if as_json:
-        typer.echo(json.dumps(result, indent=2))
+        typer.echo(dumps(result))
     else:
         typer.echo("\n\n".join(_text(s) for s in result["logs"]))
     for skipped in result["skipped"]:

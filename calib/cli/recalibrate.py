@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
+from calib.cli.jsonout import dumps
 from calib.cli.progress import progress_bar
 from calib.jobs.history import History, HistoryError
 from calib.jobs.recalibrate import EXIT_BAD_CONFIG, recalibrate
@@ -53,7 +53,7 @@ def recalibrate_command(
 
         _write_report(r.calibration, report, db=db)
     if as_json:
-        typer.echo(json.dumps(r.as_dict(), indent=2))
+        typer.echo(dumps(r.as_dict()))
     else:
         typer.echo(f"{r.decision}: {r.reason}")
         for s in r.skipped:
@@ -89,7 +89,7 @@ def history_command(
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(EXIT_BAD_CONFIG) from None
     if as_json:
-        typer.echo(json.dumps(rows, indent=2))
+        typer.echo(dumps(rows))
         return
     typer.echo(f"{'job':>4} {'started (UTC)':<21} {'decision':<18} reason")
     for j in rows["jobs"]:

@@ -320,8 +320,10 @@ class LeastSquaresEstimator:
                 self.reasons_[n] = "left at the prior with the rest of the Stribeck curve"
             frozen |= STRIBECK
             prep = prep.take(np.abs(prep.samples.theta_dot) >= self.stribeck_speed)
-        for _round in range(4):
+        for _round in range(len(ESTIMATED) + 1):  # until nothing more is frozen
             free = [n for n in ESTIMATED if n not in frozen]
+            if not free or len(prep.samples) <= len(free):
+                return self._nothing(prior, frozen, prep)
             result = self._solve(estimate, prior, free, prep)
             estimate, cov, names, mask, resid_var, sol = result
             std = self._std(estimate, cov, names)
@@ -402,6 +404,20 @@ class LeastSquaresEstimator:
             "correction": {n: (d / 3.0 if d is not None else None) for n, d in shift.items()},
             "systematic_std": systematic,
         }
+
+    def _nothing(self, prior: PlantParams, frozen: set[str],
+                 prep: _Prepared) -> tuple[_Prepared, set[str]]:  # fmt: skip
+        """No parameter left to fit (or no samples): everything stays at the prior."""
+        self.params_ = {n: float(getattr(prior, n)) for n in ESTIMATED}
+        self.identified_ = dict.fromkeys(ESTIMATED, False)
+        self.std_ = dict.fromkeys(ESTIMATED, float("nan"))
+        self.cov_, self.cov_names_ = None, []
+        for n in ESTIMATED:
+            self.reasons_.setdefault(
+                n, f"only {len(prep.samples)} usable samples (moving, case I): nothing to fit"
+            )
+        self.diagnostics_ = {"samples_used": len(prep.samples), "fit_percent": None}
+        return prep, set(ESTIMATED)
 
     def _cross_validate(self, prep: _Prepared, prior: PlantParams, frozen: set[str]) -> dict:
         """Fit on the first 70 % of the samples (in time), predict the last 30 %."""
