@@ -1,31 +1,68 @@
-"""Estimator speed and statistical honesty (issue 4, deliverables 7 and 8).
+"""Estimator speed, statistical honesty and efficiency (issue 4, deliverables 7 and 8).
 
-    python benchmarks/bench_estimators.py [--seeds 50]
+    python benchmarks/bench_estimators.py [--seeds 50] [--processes 2] [--repeats 3]
 
-Speed: least squares on a 10-minute 600 Hz log (target 5 s or less) and the EKF's
-real-time factor on the same log (target 100x or better).
+Speed: least squares on a 10-minute 600 Hz log (target 5 s or less), as shipped
+(its extra fits: quantization check, Stribeck check, cross-validation) and with
+those switched off, and as shipped with one BLAS thread; a cProfile of the
+shipped fit (top 10 printed, the split into its parts written). The EKF's
+real-time factor on the same log (target 100x or better), at its 100 Hz filter
+rate and, as the accuracy check of that decimation, at the full 600 Hz. The
+1-minute load average is recorded around the timings (a shared 2-core machine).
 
 Honesty: the same 60 s experiment (worn joint, excitation, rig sensors) with
 ``--seeds`` sensor-noise seeds; per parameter the empirical spread of the
-estimates against the mean reported std (should be within 0.7 to 1.5) and the
-mean error against the truth (bias). Results go to benchmarks/RESULTS.md.
+estimates against the mean reported std (should be within 0.7 to 1.5), also
+against its statistical part alone (without the systematic floors the
+estimator adds), the mean error against the truth (bias) and the fraction of
+seeds within 3 reported std.
+
+Efficiency: per seed the Cramer-Rao bound of the least-squares parameters, from
+the Fisher information of the noise-weighted eq (7) residuals at the true
+parameters (the estimator's own sample selection, noise model and parameter
+mapping), the information divided by the residuals' integrated autocorrelation
+over the filters' whole correlation support (``cramer_rao``; a GLS form and the
+HAC sandwich as cross-checks); against the empirical spread over the seeds.
+
+Every random number is seeded: the excitation profiles (``SPEED_PROFILE_SEED``,
+``PROFILE_SEED``) and the sensor noise of each run (``SPEED_NOISE_SEED``,
+``NOISE_SEED0 + seed``); the estimators are deterministic. Results go to
+benchmarks/RESULTS.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import cProfile
+import dataclasses
+import io
+import multiprocessing
+import os
+import pstats
 import sys
 import time
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from scipy.optimize import nnls
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _results import write_section
 
+from calib.estimators.derivatives import kernels
 from calib.estimators.ekf import DriftEKF
-from calib.estimators.least_squares import LeastSquaresEstimator
+from calib.estimators.equation import Samples, contact_ok, terms
+from calib.estimators.least_squares import (
+    STRIBECK,
+    LeastSquaresEstimator,
+    hac_covariance,
+    integrated_autocorrelation,
+)
 from calib.estimators.parameters import ESTIMATED
 from calib.model.params import ParameterFile, PlantParams
 from calib.sim.profiles import excitation
@@ -33,79 +70,496 @@ from calib.sim.simulate import simulate
 
 WORN = PlantParams().with_values(mu_s_alpha=0.15, mu_d_alpha=0.125, mu_s_beta=0.176,
                                  mu_d_beta=0.154, C_alpha=0.0013, C_beta=0.0012)  # fmt: skip
+PRIOR = PlantParams()  # Table 1: the estimators start from the unworn joint
+
+SPEED_S = 600.0  # the 10-minute log
+SPEED_PROFILE_SEED, SPEED_NOISE_SEED = 7, 3
+HONESTY_S = 60.0
+PROFILE_SEED = 2
+NOISE_SEED0 = 100
+
+#: the estimator's optional extra fits (each present in the version under test)
+EXTRA_FITS = ("quantization_check", "stribeck_check", "cross_validate")
+_FIELDS = {f.name for f in dataclasses.fields(LeastSquaresEstimator)}
 
 
-def speed() -> list[str]:
-    run = simulate(WORN, ParameterFile(), excitation(600.0, 7), 600.0, seed=3).run
-    LeastSquaresEstimator().fit([run], PlantParams())  # warm caches
-    t0 = time.perf_counter()
-    LeastSquaresEstimator().fit([run], PlantParams())
-    ls = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    DriftEKF().fit([run], PlantParams())
-    ekf = time.perf_counter() - t0
-    return [
-        "| estimator | log | wall s | target |",
-        "| --- | --- | --- | --- |",
-        f"| least squares | 10 min, 600 Hz | {ls:.2f} | 5 s or less |",
-        f"| EKF (100 Hz steps) | 10 min, 600 Hz | {ekf:.2f} ({600 / ekf:.0f}x real time) | 100x |",
+def _ls_configs() -> list[tuple[str, str, dict[str, bool]]]:
+    """(key, label, constructor arguments) of the timed LS configurations."""
+    extras = [k for k in EXTRA_FITS if k in _FIELDS]
+    out = [("shipped", f"as shipped ({', '.join(extras)} on)", {})]
+    if "quantization_check" in extras:
+        out.append(("no_q", "quantization_check=False", {"quantization_check": False}))
+    if len(extras) > 1:
+        label = ", ".join(f"{k}=False" for k in extras)
+        out.append(("no_extras", label, dict.fromkeys(extras, False)))
+    return out
+
+
+@contextlib.contextmanager
+def _one_blas_thread() -> Iterator[None]:
+    """For spawned workers: one BLAS thread each (they read these at import).
+
+    The parent's BLAS is already set up and keeps its threads.
+    """
+    keys = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")
+    saved = {k: os.environ.get(k) for k in keys}
+    os.environ.update(dict.fromkeys(keys, "1"))
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _spawn_pool(processes: int) -> ProcessPoolExecutor:
+    return ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn"))
+
+
+# ---------------------------------------------------------------------- speed
+def _speed_run():
+    profile = excitation(SPEED_S, SPEED_PROFILE_SEED)
+    return simulate(WORN, ParameterFile(), profile, SPEED_S, seed=SPEED_NOISE_SEED).run
+
+
+def _timed(fn, repeats: int) -> list[float]:
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def _ls_times(repeats: int) -> tuple[list[float], dict[str, float]]:
+    """Wall times of the shipped LS fit on the 10-minute log (after a warm-up fit)."""
+    run = _speed_run()
+    fit = LeastSquaresEstimator().fit([run], PRIOR)
+    return _timed(lambda: LeastSquaresEstimator().fit([run], PRIOR), repeats), fit.params_
+
+
+def _profile_ls(run) -> tuple[str, str, dict[str, float]]:
+    """cProfile of one shipped LS fit: the top-10 listing, a one-line split, the estimate."""
+    prof = cProfile.Profile()
+    prof.enable()
+    fit = LeastSquaresEstimator().fit([run], PRIOR)
+    prof.disable()
+    buf = io.StringIO()
+    st = pstats.Stats(prof, stream=buf)
+    st.sort_stats("tottime").print_stats(10)
+    st.sort_stats("cumulative").print_stats(15)
+    total = st.total_tt
+
+    def cum(fragment: str, func: str) -> float:
+        return sum(v[3] for (f, _l, name), v in st.stats.items()
+                   if f.endswith(fragment) and name == func)  # fmt: skip
+
+    split = {
+        "SVD in scipy's trf trust-region step (exact solver)": cum("_decomp_svd.py", "svd"),
+        "eq (7) residual evaluations (mostly the finite-difference Jacobian)": cum(
+            "equation.py", "terms"
+        ),
+        "the Stribeck check's refit": cum("least_squares.py", "_stribeck_unstable"),
+        "the quantization check's refit": cum("least_squares.py", "_quantization_bias"),
+        "the cross-validation fit": cum("least_squares.py", "_cross_validate"),
+        "data preparation (filters, masks)": cum("least_squares.py", "_prepare"),
+    }
+    parts = "; ".join(f"{k} {v:.2f} s ({100 * v / total:.0f} %)" for k, v in split.items() if v)
+    line = f"Profile of one shipped fit ({total:.2f} s under cProfile; parts overlap): {parts}"
+    return buf.getvalue(), line, fit.params_
+
+
+def speed(repeats: int) -> dict[str, Any]:
+    run = _speed_run()
+    load0 = os.getloadavg()[0]
+    LeastSquaresEstimator().fit([run], PRIOR)  # warm caches (imports, first calls)
+    rows = [
+        "| estimator | configuration | log | wall s: median (runs, min-max) | target |",
+        "| --- | --- | --- | --- | --- |",
     ]
+    ls_med: dict[str, float] = {}
+
+    def ls_row(key: str, label: str, ts: list[float]) -> None:
+        med = float(np.median(ts))
+        ls_med[key] = med
+        verdict = "met" if med <= 5.0 else "**not met**"
+        rows.append(
+            f"| least squares | {label} | 10 min, 600 Hz | {med:.2f} ({len(ts)}, "
+            f"{min(ts):.2f}-{max(ts):.2f}) | 5 s or less: {verdict} |"
+        )
+
+    for key, label, kw in _ls_configs():
+        fit = lambda kw=kw: LeastSquaresEstimator(**kw).fit([run], PRIOR)  # noqa: E731
+        ls_row(key, label, _timed(fit, repeats))
+    with _one_blas_thread(), _spawn_pool(1) as pool:
+        times, one_thread = pool.submit(_ls_times, repeats).result()
+        ls_row("one_thread", "as shipped, OPENBLAS_NUM_THREADS=1", times)
+    listing, split, shipped = _profile_ls(run)
+    same = max(abs(one_thread[n] / shipped[n] - 1.0) for n in ESTIMATED)
+    # the EKF: the filter rate (decimate 6 = 100 Hz) and the full 600 Hz for accuracy
+    for dec in (6, 1):
+        fits: list[DriftEKF] = []
+        ts = _timed(
+            lambda dec=dec, fits=fits: fits.append(DriftEKF(decimate=dec).fit([run], PRIOR)),
+            repeats if dec == 6 else 1,
+        )
+        med = float(np.median(ts))
+        err = ", ".join(
+            f"{n} {100 * (fits[-1].params_[n] / getattr(WORN, n) - 1):+.2f} %"
+            for n in ("mu_d_alpha", "mu_d_beta")
+        )
+        verdict = "met" if SPEED_S / med >= 100 else "**not met**"
+        target = f"100x: {verdict}" if dec == 6 else "none: the accuracy reference"
+        rows.append(
+            f"| EKF | {600 // dec} Hz steps (decimate={dec}); final error {err} "
+            f"| 10 min, 600 Hz | {med:.2f} ({len(ts)}, {min(ts):.2f}-{max(ts):.2f}) = "
+            f"{SPEED_S / med:.0f}x real time | {target} |"
+        )
+    return {"rows": rows, "listing": listing, "split": split, "ls": ls_med, "same": same,
+            "load": (load0, os.getloadavg()[0])}  # fmt: skip
 
 
-def honesty(seeds: int) -> list[str]:
-    est = {n: [] for n in ESTIMATED}
-    std = {n: [] for n in ESTIMATED}
-    ident = {n: 0 for n in ESTIMATED}
-    profile = excitation(60.0, 2)
-    for seed in range(seeds):
-        run = simulate(WORN, ParameterFile(), profile, 60.0, seed=100 + seed).run
-        fit = LeastSquaresEstimator().fit([run], PlantParams())
-        for n in ESTIMATED:
-            if fit.identified_[n]:
-                ident[n] += 1
-                est[n].append(fit.params_[n])
-                std[n].append(fit.std_[n])
+# ---------------------------------------------------------------------- Cramer-Rao
+def _free_names(free: list[str]) -> list[str]:
+    """The estimator's free vector: mu_s is carried as dmu = mu_s - mu_d."""
+    return [f"dmu_{n[5:]}" if n.startswith("mu_s_") else n for n in free]
+
+
+def _to_plant_keys(cov: np.ndarray, names: list[str]) -> np.ndarray:
+    """Covariance of the free vector -> plant keys (mu_s = mu_d + dmu), as ``_store``."""
+    t = np.eye(len(names))
+    for k, n in enumerate(names):
+        if n.startswith("dmu_") and f"mu_d_{n[4:]}" in names:
+            t[k, names.index(f"mu_d_{n[4:]}")] = 1.0
+    return t @ cov @ t.T
+
+
+def _kernel_acf(est: LeastSquaresEstimator) -> np.ndarray:
+    """Normalised autocorrelation, per raw lag, of white noise through each filter kernel.
+
+    Rows: the smoother ``k0`` (torques), ``k1`` (speed), ``k2`` (acceleration) of
+    the estimator's Gaussian differentiator at 600 Hz; zero beyond the support.
+    """
+    rows = []
+    for k in kernels(est.sigma_s * 600.0):
+        c = np.correlate(k, k, "full")[k.size - 1 :]
+        rows.append(c / c[0])
+    return np.asarray(rows)
+
+
+def cramer_rao(run, free: list[str], est: LeastSquaresEstimator | None = None) -> dict[str, Any]:
+    """Cramer-Rao bound of the LS parameters ``free`` on ``run`` at the truth ``WORN``.
+
+    The estimator's own machinery: ``_prepare`` (filters, case-I guards,
+    decimation), the Stribeck cut (fast samples only when a Stribeck parameter is
+    left at the prior, as the fit does), the case-I mask ``contact_ok`` and the
+    4-robust-sigma outlier cut evaluated at the truth, the noise model ``_sigma``
+    at the truth, and the free-vector mapping ``_plant``. ``r(p)`` is the
+    weighted eq (7) residual; ``J`` its central-difference Jacobian at the truth.
+
+    The residuals at the truth are the noise: their variance ``s2`` is measured
+    from them (it holds the filtered sensor noise and quantization, whatever the
+    noise model predicts) and so is their autocorrelation ``rho(m)`` at lags of
+    ``m`` used samples (pairs exactly ``m * decimate`` control periods apart, so
+    gaps are respected). Three forms, all returned as variances in plant keys:
+
+    ``var`` (the one reported as the CRB): ``I = J^T J / (s2 tau)`` with
+    ``tau = 1 + 2 sum_{m=1..M} rho(m)`` over the whole correlation support of the
+    filters (``M`` = two kernel half-widths in used samples), negative lobes
+    included: ``n / tau`` independent samples (the zero-frequency form of the
+    Gaussian bound, exact for regressors slow against the correlation length).
+
+    ``var_gls``: the Gaussian bound ``(J^T Sigma^-1 J)^-1`` with
+    ``Sigma_ij = sum_c a_c rho_c(|t_i - t_j|)``, ``rho_c`` the autocorrelations of
+    white noise through the smoother and the two derivative kernels, ``a_c >= 0``
+    fitted (NNLS) to the measured autocovariance: positive definite by
+    construction, no slow-regressor assumption.
+
+    ``var_hac``: the Newey-West sandwich at the truth with the estimator's lag
+    count (what the estimator reports, evaluated at the truth; not a bound).
+    ``tau_truncated``: the estimator's ``integrated_autocorrelation`` (it stops
+    at the first drop below 0.05, so it misses the negative lobes).
+    """
+    est = est or LeastSquaresEstimator()
+    truth = WORN
+    prep = est._prepare([run], PRIOR)
+    if not STRIBECK <= set(free):
+        prep = prep.take(np.abs(prep.samples.theta_dot) >= est.stribeck_speed)
+    allx: Samples = prep.samples
+    tt = terms(truth, allx)
+    r_all = tt["residual"] / est._sigma(truth, prep, tt)
+    ok = contact_ok(truth, allx)
+    spread = 1.4826 * np.median(np.abs(r_all[ok]))
+    mask = ok & (np.abs(r_all) < 4.0 * spread)
+    x = allx.take(mask)
+    sigma = est._sigma(truth, prep, terms(truth, x))
+    names = _free_names(free)
+    x0 = np.array([
+        getattr(truth, f"mu_s_{n[4:]}") - getattr(truth, f"mu_d_{n[4:]}")
+        if n.startswith("dmu_") else getattr(truth, n)
+        for n in names
+    ])  # fmt: skip
+
+    def fun(v: np.ndarray) -> np.ndarray:
+        return terms(LeastSquaresEstimator._plant(truth, names, v), x)["residual"] / sigma
+
+    r0 = fun(x0)
+    n = r0.size
+    jac = np.empty((n, x0.size))
+    for j in range(x0.size):
+        h = 1e-5 * max(abs(x0[j]), 1e-6)
+        up, dn = x0.copy(), x0.copy()
+        up[j] += h
+        dn[j] -= h
+        jac[:, j] = (fun(up) - fun(dn)) / (2.0 * h)
+    s2 = float(r0 @ r0 / n)
+
+    # autocovariance at lags of m used samples (m * decimate control periods)
+    dec = est.decimate
+    idx = np.round(prep.t[mask] / run.period).astype(np.int64)  # one run: time order
+    shapes = _kernel_acf(est)
+    support = shapes.shape[1]  # raw lags with any filter correlation
+    n_lags = -(-support // dec)  # M
+    acov = np.empty(n_lags + 3)
+    for m in range(acov.size):
+        jpos = np.minimum(np.searchsorted(idx, idx + m * dec), n - 1)
+        pair = idx[jpos] == idx + m * dec
+        acov[m] = float(r0[pair] @ r0[jpos[pair]]) / n
+    rho = acov / acov[0]
+    tau = float(1.0 + 2.0 * rho[1 : n_lags + 1].sum())
+    info = jac.T @ jac / (s2 * tau)
+    cov = _to_plant_keys(np.linalg.inv(info), names)
+
+    def shape_at(lag: np.ndarray) -> np.ndarray:
+        out = np.zeros((shapes.shape[0], *lag.shape))
+        inside = lag < support
+        for c in range(shapes.shape[0]):
+            out[c][inside] = shapes[c][lag[inside]]
+        return out
+
+    a, _ = nnls(shape_at(dec * np.arange(acov.size)).T, acov)
+    big_sigma = np.tensordot(a, shape_at(np.abs(idx[:, None] - idx[None, :])), 1)
+    gls = _to_plant_keys(np.linalg.inv(jac.T @ np.linalg.solve(big_sigma, jac)), names)
+
+    lags = int(np.ceil(4 * est.sigma_s * 600.0 / est.decimate))
+    hac = _to_plant_keys(hac_covariance(jac, r0, lags), names)
+    keys = [f"mu_s_{k[4:]}" if k.startswith("dmu_") else k for k in names]
+    return {
+        "var": {k: float(cov[i, i]) for i, k in enumerate(keys)},
+        "var_gls": {k: float(gls[i, i]) for i, k in enumerate(keys)},
+        "var_hac": {k: float(hac[i, i]) for i, k in enumerate(keys)},
+        "s2": s2,
+        "tau": tau,
+        "tau_truncated": integrated_autocorrelation(r0),
+        "acf_model_share": float(a.sum() / acov[0]),  # lag-0 variance the Sigma model holds
+        "n": int(n),
+        "n_lags": int(n_lags),
+        "hac_lags": lags,
+    }
+
+
+# ---------------------------------------------------------------------- honesty
+def one_seed(seed: int) -> dict[str, Any]:
+    """One experiment: simulate, fit, and the Cramer-Rao bound at the truth."""
+    profile = excitation(HONESTY_S, PROFILE_SEED)
+    run = simulate(WORN, ParameterFile(), profile, HONESTY_S, seed=NOISE_SEED0 + seed).run
+    fit = LeastSquaresEstimator().fit([run], PRIOR)
+    free = [n for n in ESTIMATED if fit.identified_[n]]
+    quant = fit.diagnostics_.get("quantization", {})
+    corr = quant.get("correction", {})
+    raw = {n: fit.params_[n] - (corr.get(n) or 0.0) for n in free}
+    # the statistical part of the reported std: without the systematic floors
+    floors = [quant.get("systematic_std", {}), fit.diagnostics_.get("method_bias_std", {})]
+    stat = {
+        n: float(np.sqrt(max(fit.std_[n] ** 2 - sum(f.get(n, 0.0) ** 2 for f in floors), 0.0)))
+        for n in free
+    }
+    return {
+        "seed": seed,
+        "params": dict(fit.params_),
+        "std": dict(fit.std_),
+        "std_stat": stat,
+        "identified": dict(fit.identified_),
+        "raw": raw,  # before the quantization correction
+        "crb": cramer_rao(run, free),
+    }
+
+
+def _run_seeds(seeds: int, processes: int) -> list[dict[str, Any]]:
+    if processes <= 1:
+        return [one_seed(s) for s in range(seeds)]
+    with _one_blas_thread(), _spawn_pool(processes) as pool:  # the workers fill the cores
+        return list(pool.map(one_seed, range(seeds)))
+
+
+def honesty(seeds: int, processes: int) -> dict[str, Any]:
+    t0 = time.perf_counter()
+    results = _run_seeds(seeds, processes)
+    wall = time.perf_counter() - t0
     rows = [
         "| parameter | truth | identified in | mean error % | empirical std | mean reported std "
-        "| ratio (0.7-1.5) | within 3 std |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| ratio (0.7-1.5) | mean statistical std | its ratio | within 3 reported std |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
+    crb_rows = [
+        "| parameter | CRB std (n / tau) | CRB std (GLS) | HAC sandwich std at the truth "
+        "| empirical std | efficiency (n / tau) | efficiency (GLS) | empirical std before "
+        "the quantization correction | its efficiency (n / tau) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    info: dict[str, Any] = {"wall": wall, "ratios": {}, "ratios_stat": {}, "eff": {},
+                            "eff_gls": {}}  # fmt: skip
     for n in ESTIMATED:
         truth = getattr(WORN, n)
-        if len(est[n]) < 3:
-            rows.append(f"| {n} | {truth:.4g} | {ident[n]}/{seeds} | | | | | |")
+        got = [r for r in results if r["identified"][n]]
+        if len(got) < 3:
+            rows.append(f"| {n} | {truth:.4g} | {len(got)}/{seeds} | | | | | | | |")
+            crb_rows.append(f"| {n} | not identified ({len(got)}/{seeds}) | | | | | | | |")
             continue
-        e, s = np.asarray(est[n]), np.asarray(std[n])
+        e = np.array([r["params"][n] for r in got])
+        s = np.array([r["std"][n] for r in got])
+        stat = np.array([r["std_stat"][n] for r in got])
+        raw = np.array([r["raw"][n] for r in got])
         spread = float(np.std(e, ddof=1))
         within = float(np.mean(np.abs(e - truth) <= 3 * s))
+        info["ratios"][n] = ratio = spread / float(s.mean())
+        info["ratios_stat"][n] = ratio_stat = spread / float(stat.mean())
         rows.append(
-            f"| {n} | {truth:.4g} | {ident[n]}/{seeds} | {100 * (e.mean() / truth - 1):+.2f} "
-            f"| {spread:.3g} | {s.mean():.3g} | {spread / s.mean():.2f} | {100 * within:.0f} % |"
+            f"| {n} | {truth:.4g} | {len(got)}/{seeds} | {100 * (e.mean() / truth - 1):+.2f} "
+            f"| {spread:.3g} | {s.mean():.3g} | {ratio:.2f} | {stat.mean():.3g} "
+            f"| {ratio_stat:.2f} | {100 * within:.0f} % |"
         )
-    return rows
+
+        def bound(key: str, got=got, n=n) -> float:  # rms over the seeds
+            return float(np.sqrt(np.mean([r["crb"][key][n] for r in got])))
+
+        crb, gls, hac = bound("var"), bound("var_gls"), bound("var_hac")
+        raw_spread = float(np.std(raw, ddof=1))
+        info["eff"][n], info["eff_gls"][n] = crb / spread, gls / spread
+        crb_rows.append(
+            f"| {n} | {crb:.3g} | {gls:.3g} | {hac:.3g} | {spread:.3g} | {crb / spread:.2f} "
+            f"| {gls / spread:.2f} | {raw_spread:.3g} | {crb / raw_spread:.2f} |"
+        )
+    for key in ("s2", "tau", "tau_truncated", "acf_model_share", "n"):
+        info[key] = float(np.mean([r["crb"][key] for r in results]))
+    info["n_lags"] = results[0]["crb"]["n_lags"]
+    # parameters whose bound with the truncated tau would exceed the empirical spread
+    factor = np.sqrt(info["tau_truncated"] / info["tau"])
+    info["over"] = [n for n, e in info["eff"].items() if e * factor > 1.0]
+    info["hac_lags"] = results[0]["crb"]["hac_lags"]
+    info["rows"], info["crb_rows"] = rows, crb_rows
+    return info
+
+
+def _range(d: dict[str, float]) -> str:
+    return f"{min(d.values()):.2f} to {max(d.values()):.2f}" if d else "n/a"
+
+
+def _band(d: dict[str, float]) -> str:
+    out = [n for n, r in d.items() if not 0.7 <= r <= 1.5]
+    return (
+        "every identified parameter is within 0.7-1.5"
+        if not out
+        else (f"outside 0.7-1.5: {', '.join(out)}")
+    )
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=50)
-    seeds = ap.parse_args().seeds
-    s = speed()
-    print("\n".join(s))
-    h = honesty(seeds)
-    print("\n".join(h))
+    ap.add_argument("--processes", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=3, help="timed runs per configuration")
+    args = ap.parse_args()
+    sp = speed(args.repeats)
+    print("\n".join(sp["rows"]))
+    print(sp["listing"])
+    print(sp["split"])
+    info = honesty(args.seeds, args.processes)
+    print("\n".join(info["rows"]))
+    print("\n".join(info["crb_rows"]))
+    ls = sp["ls"]
+    ls_text = (
+        f"The shipped least squares takes {ls['shipped']:.2f} s (median) on the 10-minute "
+        "log: "
+        + ("within" if ls["shipped"] <= 5.0 else "**over**")
+        + " the 5 s target. Its extra fits are refits of the same data: without the "
+        "quantization check (a second fit at twice the encoder count) "
+        f"{ls.get('no_q', float('nan')):.2f} s, without any of them "
+        f"{ls.get('no_extras', float('nan')):.2f} s. With one BLAS thread the shipped fit "
+        f"takes {ls['one_thread']:.2f} s in a fresh process, with the same estimates (largest "
+        f"relative difference {sp['same']:.1e}): the time in scipy's trf step goes to SVDs "
+        "of the tall Jacobian, small work that two OpenBLAS threads slow down, badly so "
+        "when other jobs load the 2 cores (earlier runs of this benchmark at a load average "
+        "of 4 to 6: 22 to 51 s for the shipped fit with two threads, 1.9 to 2.7 s with one). "
+        + f"1-minute load average before / after the timings: {sp['load'][0]:.2f} / "
+        f"{sp['load'][1]:.2f} (2 cores; above ~1 other work competed with the timed runs). "
+        "The EKF's decimation to 100 Hz is checked against its 600 Hz run on the same log "
+        "(final mu_d errors in the configuration column)."
+    )
     body = "\n".join([
-        "`python benchmarks/bench_estimators.py`. Speed on a 10-minute log of the worn joint "
-        "(excitation, rig sensors):",
+        f"`python benchmarks/bench_estimators.py` (defaults: {args.seeds} seeds, "
+        f"{args.processes} processes, {args.repeats} timed runs). Speed on a 10-minute log "
+        "of the worn joint (excitation, rig sensors), after one warm-up fit:",
         "",
-        *s,
+        *sp["rows"],
         "",
-        f"Honesty: the same 60 s experiment with {seeds} sensor-noise seeds, least squares. "
-        "The reported std matches the seed-to-seed spread (ratio column), but the mean "
-        "error (bias) is not covered by it, so 'within 3 std' falls short where the bias "
-        "is large (the dampings). Issue 4 is in progress; the Cramer-Rao comparison is not "
-        "done yet.",
+        ls_text,
+        sp["split"] + ".",
         "",
-        *h,
+        f"Honesty: the same {HONESTY_S:.0f} s experiment (excitation profile seed "
+        f"{PROFILE_SEED}) with {args.seeds} sensor-noise seeds ({NOISE_SEED0} to "
+        f"{NOISE_SEED0 + args.seeds - 1}), least squares as shipped, prior Table 1; "
+        f"{info['wall']:.0f} s wall with {args.processes} processes. Ratio = empirical std "
+        "over the seeds / mean reported std: "
+        f"{_band(info['ratios'])}. The reported std carries systematic floors (the "
+        "quantization check's half shift and, where the estimator has it, the method-bias "
+        "floor `METHOD_BIAS`) that no seed-to-seed spread can show; the statistical std is "
+        "the reported one with those floors removed in quadrature (the HAC part alone): "
+        f"{_band(info['ratios_stat'])}. 'Within 3 reported std' also counts the bias "
+        "(mean error), which the spread does not.",
+        "",
+        *info["rows"],
+        "",
+        "Efficiency against the Cramer-Rao bound (CRB), computed per seed at the true "
+        "parameters for the parameters that seed identified, with the same model, samples "
+        "and noise as the fit: the estimator's `_prepare` samples (every 8th, case-I "
+        "guards), fast samples only when the Stribeck curve is left at the prior (as the "
+        "fit does), case I (`contact_ok`) and the 4-robust-sigma outlier cut at the truth, "
+        "eq (7) residuals weighted by the estimator's `_sigma` at the truth, Jacobian J by "
+        "central differences through `_plant`. The noise is the weighted residual at the "
+        f"truth: its variance s2 is measured from it (mean {info['s2']:.3f}; the noise "
+        "model predicts 1, it is conservative) and so is its autocorrelation rho(m) at "
+        "lags of m used samples (pairs exactly 8 m control periods apart). **Choice "
+        "reported as the CRB (n / tau):** Fisher information J^T J / (s2 tau), i.e. the "
+        "n used samples count as n / tau independent ones, with tau = 1 + 2 sum rho(m) "
+        f"over m = 1..{info['n_lags']}, the whole correlation support of the filters (two "
+        "kernel half-widths), negative lobes included (mean tau "
+        f"{info['tau']:.2f} on {info['n']:.0f} samples); CRB = (J^T J / (s2 tau))^-1, its "
+        "variance averaged over the seeds. The derivative kernels put deep negative lobes "
+        "into the residual autocorrelation; the estimator's own "
+        "`integrated_autocorrelation` stops at the first drop below 0.05 "
+        f"(mean {info['tau_truncated']:.2f}) and would put the bound "
+        f"sqrt({info['tau_truncated']:.2f} / {info['tau']:.2f}) = "
+        f"{np.sqrt(info['tau_truncated'] / info['tau']):.2f}x higher, "
+        + (f"above the estimator's own spread for {', '.join(info['over'])}, i.e. not a bound. "
+           if info["over"] else "still below the estimator's spread. ")
+        + "Cross-checks: GLS = "
+        "the Gaussian bound (J^T Sigma^-1 J)^-1 with Sigma_ij = sum_c a_c rho_c(|t_i - t_j|), "
+        "rho_c the autocorrelations of white noise through the smoother and the two "
+        "derivative kernels, a_c >= 0 fitted (NNLS) to the measured autocovariance (it "
+        f"holds {100 * info['acf_model_share']:.0f} % of the lag-0 variance); HAC = the "
+        f"Newey-West sandwich at the truth (Bartlett, {info['hac_lags']} lags, the "
+        "estimator's own formula evaluated at the truth: an estimate of the LS variance, "
+        "not a bound). The bound is for this equation-error model of the filtered "
+        "signals; an output-error or full-likelihood estimator on the raw samples could do "
+        "better. Efficiency = CRB std / empirical std (1 = efficient; its square is the "
+        f"variance ratio): {_range(info['eff'])} (n / tau), {_range(info['eff_gls'])} "
+        "(GLS). The quantization correction (a third of the shift to a second fit) adds "
+        "variance, so the raw LS spread before it is shown too.",
+        "",
+        *info["crb_rows"],
     ])  # fmt: skip
     write_section("Estimators (bench_estimators.py)", body)
 
