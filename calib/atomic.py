@@ -57,20 +57,23 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
         tmp.write_text(text, encoding="utf-8")
 
 
-def numbered_copy(path: str | os.PathLike[str]) -> Path | None:
-    """Copy ``path`` to ``<stem>.<n><ext>`` beside it (next free n), atomically.
+def numbered_copy(path: str | os.PathLike[str], data: bytes | None = None) -> Path | None:
+    """Write ``data`` (default: the file's bytes) to ``<stem>.<n><ext>`` beside ``path``.
 
-    Used before a parameter file is replaced, so the previous one is kept
-    (DATA.md). Returns the copy, or None if ``path`` does not exist.
+    ``n`` is the next free number; the copy is written atomically. Used to keep
+    the previous parameter file when it is replaced (DATA.md). Returns the copy,
+    or None if there is nothing to copy.
     """
     src = Path(path)
-    if not src.exists():
-        return None
+    if data is None:
+        if not src.exists():
+            return None
+        data = src.read_bytes()
     ext = _suffix(src.name) or src.suffix
     stem = src.name[: len(src.name) - len(ext)] if ext else src.name
     n = 1
     while (dst := src.with_name(f"{stem}.{n}{ext}")).exists():
         n += 1
     with atomic_output(dst) as tmp:
-        tmp.write_bytes(src.read_bytes())
+        tmp.write_bytes(data)
     return dst

@@ -151,3 +151,20 @@ def test_stribeck_from_stick_slip_is_not_trusted():
 
 def test_stribeck_check_keeps_a_curve_the_data_determine(fitted):
     assert fitted.diagnostics_["stribeck_check"]["passed"] is True
+
+
+def test_near_null_direction_freezes_the_smallest_contributor():
+    """A column that is a combination of others (J_theta ~ J_alpha, J_beta) is found,
+    and of the implicated parameters the one that moves the residual least goes."""
+    from calib.estimators.least_squares import _null_direction
+
+    rng = np.random.default_rng(4)
+    a, b, c = rng.standard_normal((3, 5000))
+    jac = np.stack([a, b, 0.7 * a + 0.3 * b + 1e-7 * c, c], axis=1)
+    names = ["J_alpha", "J_beta", "J_theta", "mu_d_alpha"]
+    values = np.array([2.8e-3, 2.8e-3, 6e-5, 0.12])  # J_theta contributes least
+    hit = _null_direction(jac, names, names, values)
+    assert hit is not None and hit[0] == "J_theta"
+    assert "near-null direction" in hit[2]
+    # well-conditioned columns: nothing to freeze
+    assert _null_direction(np.stack([a, b, c], axis=1), names[:3], names[:3]) is None

@@ -49,7 +49,12 @@ def _text(r: CalibrationResult) -> str:
     for n, value in new.as_dict().items():
         if n in r.updated or n in r.reasons or n in r.std:
             sd = r.std.get(n)
-            mark = "yes" if n in r.updated else f"no ({r.reasons[n]})" if n in r.reasons else "no"
+            if n in r.updated and n in r.reasons:
+                mark = "derived (moved with mu_d at the file's mu_s/mu_d ratio)"
+            elif n in r.updated:
+                mark = "yes"
+            else:
+                mark = f"no ({r.reasons[n]})" if n in r.reasons else "no"
             lines.append(f"{n:<22} {getattr(old, n):12.6g} {value:12.6g} "
                          f"{_fmt(sd):>10}  {mark}")  # fmt: skip
     if r.validation is not None:
@@ -86,6 +91,9 @@ def calibrate_command(
                           force, bar)  # fmt: skip
     except CalibrationInputError as exc:
         typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT) from None
+    except OSError as exc:  # the output could not be written: the old file stands
+        typer.echo(f"error: {out}: cannot write ({exc})", err=True)
         raise typer.Exit(EXIT_BAD_INPUT) from None
     report_failed = report is not None and not _write_report(r, report)
     if as_json:

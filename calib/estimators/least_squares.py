@@ -327,8 +327,9 @@ class LeastSquaresEstimator:
             result = self._solve(estimate, prior, free, prep)
             estimate, cov, names, mask, resid_var, sol = result
             std = self._std(estimate, cov, names)
-            worst = None  # (name, relative std, reason)
-            for n in free:
+            # (name, inf, reason) or None
+            worst = _null_direction(sol.jac, names, free, np.asarray(sol.x))
+            for n in [] if worst else free:
                 value = getattr(estimate, n)
                 lo, hi = BOUNDS[n]
                 if n.startswith("mu_s_"):  # carried as mu_s - mu_d in [0, 0.3]
@@ -540,6 +541,41 @@ class LeastSquaresEstimator:
                 "cost": float(sol.cost),
             },
         }
+
+
+#: smallest singular value of the column-normalised Jacobian, relative to the largest,
+#: below which its direction is "near-null" (the pseudo-inverse would report ~0 std)
+NULL_RATIO = 1e-4
+
+
+def _null_direction(jac: NDArray, names: list[str], free: list[str],
+                    values: NDArray | None = None):  # fmt: skip
+    """The parameter that loads most on a near-null direction of the Jacobian, if any.
+
+    With columns scaled to unit norm, a singular value below ``NULL_RATIO`` of the
+    largest means a combination of parameters the data do not see; the covariance's
+    pseudo-inverse then drops that direction and reports a tiny std. Measured: a
+    10-minute CSV log gave J_theta +317 % "identified" at 0 relative std (its
+    column is a combination of J_alpha and J_beta). Returns ``(name, inf, reason)``.
+    """
+    norms = np.linalg.norm(jac, axis=0)
+    if jac.size == 0 or np.any(norms == 0):
+        k = int(np.argmin(norms)) if jac.size else 0
+        return (free[k], np.inf, "does not change the residual at all") if free else None
+    _, sv, vt = np.linalg.svd(jac / norms, full_matrices=False)
+    if sv[-1] >= NULL_RATIO * sv[0]:
+        return None
+    v = np.abs(vt[-1])
+    implicated = np.flatnonzero(v > 0.2 * v.max())
+    # of those, the one that contributes least to the residual (|d r / d x| |x|): the
+    # link's J_theta and C_theta are ~1 % of the reflected worm terms
+    size = norms * (np.abs(values) if values is not None else 1.0)
+    k = int(implicated[np.argmin(size[implicated])])
+    others = [free[i] for i in implicated if i != k][:3]
+    why = (f"lies in a near-null direction of the Jacobian (singular value ratio "
+           f"{sv[-1] / sv[0]:.1e}, with {', '.join(others) or 'the others'}), and is "
+           "the smallest contributor there")  # fmt: skip
+    return free[k], np.inf, why
 
 
 def hac_covariance(jac: NDArray, r: NDArray, lags: int) -> NDArray:

@@ -30,6 +30,9 @@ from calib.io.run import Run
 from calib.model.params import ParameterFile, dump_params, load_params
 from calib.validation.closed_loop import ValidationResult, validate
 
+#: channels every motion log must have for friction calibration (DATA.md)
+MOTION_CHANNELS = ("theta", "tau_u", "tau_m_alpha")
+
 #: relative change below which an identified value is "the same" (not in ``updated``)
 SAME = 1e-9
 
@@ -180,6 +183,13 @@ def propose(runs: Sequence[Run], paths: Sequence[Path], current: ParameterFile,
     logs identified nothing and no measurement was given, else ``proposed``.
     """
     measurements = measurements or {}
+    for run, path in zip(runs, paths, strict=True):
+        missing = [c for c in MOTION_CHANNELS if c not in run.data]
+        if missing:
+            raise CalibrationInputError(
+                f"{path}: {missing[0]}: missing channel (friction calibration needs "
+                f"{', '.join(MOTION_CHANNELS)}; missing {', '.join(missing)})"
+            )
     try:
         est = estimate(runs, current.plant, estimator)
     except ValueError as exc:
@@ -226,7 +236,7 @@ def validate_proposal(result: CalibrationResult, runs: Sequence[Run], paths: Seq
         draws=draws, seed=seed,
         progress=None if progress is None else (lambda d, t: progress("validating", d, t)),
     )  # fmt: skip
-    stamp = (now or datetime.now(UTC)).strftime("%Y-%m-%dT%H:%M:%SZ")
+    stamp = (now or datetime.now(UTC)).astimezone(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
     calibration = {
         "created": stamp,
         "tool_version": __version__,
@@ -273,12 +283,13 @@ def write_proposal(result: CalibrationResult, out: str | Path, force: bool = Fal
         result.status = "validation_failed"
         result.message = f"validation failed, {out} not written: {v.violations[0]}"
         return result
-    if keep_previous and out.exists():
-        result.previous_copy = numbered_copy(out)
+    previous = out.read_bytes() if keep_previous and out.exists() else None
     with atomic_output(out) as tmp:
         tmp.write_text(dump_params(result.candidate), encoding="utf-8")
         # a file that the controller (or the next run) cannot read back never lands
         load_params(tmp, node=None)
+    if previous is not None:  # only once the new file is in place
+        result.previous_copy = numbered_copy(out, previous)
     result.out = out
     result.status = "written" if v.passed else "forced"
     result.message = f"wrote {out}" + ("" if v.passed else " (validation FAILED, --force)")
