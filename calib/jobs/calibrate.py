@@ -77,17 +77,8 @@ class CalibrationResult:
             "validation": None
             if v is None
             else {
-                "passed": v.passed,
-                "max_tracking_error_rad": v.max_tracking_error_rad,
-                "old_max_tracking_error_rad": v.old_max_tracking_error_rad,
-                "fit_percent": v.fit_percent,
-                "old_fit_percent": v.old_fit_percent,
-                "rms_tracking_error_rad": v.rms_tracking_error_rad,
-                "old_rms_tracking_error_rad": v.old_rms_tracking_error_rad,
-                "violations": v.violations,
+                **v.summary(),
                 "old_violations": v.old_violations,
-                "draws": v.draws,
-                "inputs": v.inputs,
                 "per_input": v.per_input,
             },
             "measurements": self.measurements,
@@ -247,18 +238,7 @@ def validate_proposal(result: CalibrationResult, runs: Sequence[Run], paths: Seq
         "std": result.std,
         "updated": result.updated,
         "not_identified": result.reasons,
-        "validation": {
-            "passed": v.passed,
-            "max_tracking_error_rad": v.max_tracking_error_rad,
-            "old_max_tracking_error_rad": v.old_max_tracking_error_rad,
-            "fit_percent": v.fit_percent,
-            "old_fit_percent": v.old_fit_percent,
-            "rms_tracking_error_rad": v.rms_tracking_error_rad,
-            "old_rms_tracking_error_rad": v.old_rms_tracking_error_rad,
-            "draws": v.draws,
-            "inputs": v.inputs,
-            "violations": v.violations[:20],
-        },
+        "validation": v.summary(max_violations=20),
     }
     for kind, m in result.measurements.items():
         calibration[f"{kind}_log"] = m["log"]

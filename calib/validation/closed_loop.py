@@ -61,6 +61,21 @@ class ValidationResult:
     def as_dict(self) -> dict:
         return asdict(self)
 
+    def summary(self, max_violations: int | None = None) -> dict:
+        """The figures a parameter file and the ``--json`` output record."""
+        return {
+            "passed": self.passed,
+            "max_tracking_error_rad": self.max_tracking_error_rad,
+            "old_max_tracking_error_rad": self.old_max_tracking_error_rad,
+            "fit_percent": self.fit_percent,
+            "old_fit_percent": self.old_fit_percent,
+            "rms_tracking_error_rad": self.rms_tracking_error_rad,
+            "old_rms_tracking_error_rad": self.old_rms_tracking_error_rad,
+            "draws": self.draws,
+            "inputs": self.inputs,
+            "violations": self.violations[:max_violations],
+        }
+
 
 def _inputs(logs: Sequence[Run], replay_s: float) -> list[tuple[str, Callable, float]]:
     out: list[tuple[str, Callable, float]] = [("eq21", eq21_then_release, EQ21_S + RELEASE_S)]
