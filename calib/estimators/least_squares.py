@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
+from threadpoolctl import threadpool_limits
 
 from calib.estimators.derivatives import TRUNCATE, differentiate, filt, noise_gain
 from calib.estimators.diagnostics import (
@@ -242,6 +243,12 @@ class LeastSquaresEstimator:
     # ------------------------------------------------------------------ fit
     def fit(self, runs: Sequence[Run], prior: PlantParams) -> LeastSquaresEstimator:
         """Estimate from ``runs`` starting at (and falling back to) ``prior``."""
+        # small dense problems (12 000 x 10): BLAS threads only contend; on a loaded
+        # 2-core machine two threads took 22-51 s, one 2 s (benchmarks/RESULTS.md)
+        with threadpool_limits(limits=1, user_api="blas"):
+            return self._fit(runs, prior)
+
+    def _fit(self, runs: Sequence[Run], prior: PlantParams) -> LeastSquaresEstimator:
         self.prior_ = prior
         prep, frozen = self._fit_core(runs, prior, set(self.frozen))
         if self.stribeck_check and any(self.identified_[n] for n in STRIBECK):
