@@ -83,6 +83,13 @@ def _e(x: object) -> str:
 
 
 # ---------------------------------------------------------------------- HTML
+def _changed_table(changed: list[dict]) -> Table:
+    """The summary's "what changed" table, the same in HTML and Markdown."""
+    rows = [[c["name"], fmt(c["previous"]), fmt(c["value"]), fmt(c["change_percent"], 3),
+             fmt(c["change_in_std"], 3)] for c in changed]  # fmt: skip
+    return Table(["parameter", "previous", "new", "change (%)", "change (in std)"], rows)
+
+
 def _html_table(t: Table) -> str:
     out = ["<table>"]
     if t.caption:
@@ -111,21 +118,7 @@ def _html_summary(r: Report) -> str:
         out.append(f"<p>{_e(s['message'])}</p>")
     out.append("<h3>What changed</h3>")
     if s["changed"]:
-        rows = [
-            [
-                c["name"],
-                fmt(c["previous"]),
-                fmt(c["value"]),
-                fmt(c["change_percent"], 3),
-                fmt(c["change_in_std"], 3),
-            ]
-            for c in s["changed"]
-        ]
-        out.append(
-            _html_table(
-                Table(["parameter", "previous", "new", "change (%)", "change (in std)"], rows)
-            )
-        )
+        out.append(_html_table(_changed_table(s["changed"])))
     else:
         out.append("<p>No parameter changed.</p>")
     out.append("<h3>Warnings</h3>")
@@ -256,23 +249,7 @@ def to_markdown(r: Report, images: str) -> str:
         out.append(s["message"] + "\n")
     out.append("### What changed\n")
     if s["changed"]:
-        out.append(
-            _md_table(
-                Table(
-                    ["parameter", "previous", "new", "change (%)", "change (in std)"],
-                    [
-                        [
-                            c["name"],
-                            fmt(c["previous"]),
-                            fmt(c["value"]),
-                            fmt(c["change_percent"], 3),
-                            fmt(c["change_in_std"], 3),
-                        ]
-                        for c in s["changed"]
-                    ],
-                )
-            )
-        )
+        out.append(_md_table(_changed_table(s["changed"])))
     else:
         out.append("No parameter changed.\n")
     out.append("### Warnings\n")
