@@ -65,6 +65,7 @@ from calib.estimators.least_squares import (
 )
 from calib.estimators.parameters import ESTIMATED
 from calib.model.params import ParameterFile, PlantParams
+from calib.sim.breakaway_test import breakaway_runs
 from calib.sim.profiles import excitation
 from calib.sim.simulate import simulate
 
@@ -77,9 +78,10 @@ SPEED_PROFILE_SEED, SPEED_NOISE_SEED = 7, 3
 HONESTY_S = 60.0
 PROFILE_SEED = 2
 NOISE_SEED0 = 100
+BREAKAWAY_SEED0 = 1000  # the breakaway-test runs of each seed (noise seeds 10 s + 1000 ...)
 
 #: the estimator's optional extra fits (each present in the version under test)
-EXTRA_FITS = ("quantization_check", "stribeck_check", "cross_validate")
+EXTRA_FITS = ("quantization_check", "timing_check", "stribeck_check", "cross_validate")
 _FIELDS = {f.name for f in dataclasses.fields(LeastSquaresEstimator)}
 
 
@@ -163,6 +165,7 @@ def _profile_ls(run) -> tuple[str, str, dict[str, float]]:
         ),
         "the Stribeck check's refit": cum("least_squares.py", "_stribeck_unstable"),
         "the quantization check's refit": cum("least_squares.py", "_quantization_bias"),
+        "the timing check's refit": cum("least_squares.py", "_timing_bias"),
         "the cross-validation fit": cum("least_squares.py", "_cross_validate"),
         "data preparation (filters, masks)": cum("least_squares.py", "_prepare"),
     }
@@ -249,8 +252,8 @@ def _kernel_acf(est: LeastSquaresEstimator) -> np.ndarray:
     return np.asarray(rows)
 
 
-def cramer_rao(run, free: list[str], est: LeastSquaresEstimator | None = None) -> dict[str, Any]:
-    """Cramer-Rao bound of the LS parameters ``free`` on ``run`` at the truth ``WORN``.
+def cramer_rao(runs, free: list[str], est: LeastSquaresEstimator | None = None) -> dict[str, Any]:
+    """Cramer-Rao bound of the LS parameters ``free`` on ``runs`` at the truth ``WORN``.
 
     The estimator's own machinery: ``_prepare`` (filters, case-I guards,
     decimation), the Stribeck cut (fast samples only when a Stribeck parameter is
@@ -263,7 +266,8 @@ def cramer_rao(run, free: list[str], est: LeastSquaresEstimator | None = None) -
     from them (it holds the filtered sensor noise and quantization, whatever the
     noise model predicts) and so is their autocorrelation ``rho(m)`` at lags of
     ``m`` used samples (pairs exactly ``m * decimate`` control periods apart, so
-    gaps are respected). Three forms, all returned as variances in plant keys:
+    gaps are respected; pairs never span two runs). Three forms, all returned as
+    variances in plant keys:
 
     ``var`` (the one reported as the CRB): ``I = J^T J / (s2 tau)`` with
     ``tau = 1 + 2 sum_{m=1..M} rho(m)`` over the whole correlation support of the
@@ -284,7 +288,7 @@ def cramer_rao(run, free: list[str], est: LeastSquaresEstimator | None = None) -
     """
     est = est or LeastSquaresEstimator()
     truth = WORN
-    prep = est._prepare([run], PRIOR)
+    prep = est._prepare(runs, PRIOR)
     if not STRIBECK <= set(free):
         prep = prep.take(np.abs(prep.samples.theta_dot) >= est.stribeck_speed)
     allx: Samples = prep.samples
@@ -318,7 +322,9 @@ def cramer_rao(run, free: list[str], est: LeastSquaresEstimator | None = None) -
 
     # autocovariance at lags of m used samples (m * decimate control periods)
     dec = est.decimate
-    idx = np.round(prep.t[mask] / run.period).astype(np.int64)  # one run: time order
+    # sample index, runs a long way apart: sorted (runs in order, time within each)
+    period = runs[0].period
+    idx = np.round(prep.t[mask] / period).astype(np.int64) + prep.run_index[mask] * 10**9
     shapes = _kernel_acf(est)
     support = shapes.shape[1]  # raw lags with any filter correlation
     n_lags = -(-support // dec)  # M
@@ -340,7 +346,7 @@ def cramer_rao(run, free: list[str], est: LeastSquaresEstimator | None = None) -
         return out
 
     a, _ = nnls(shape_at(dec * np.arange(acov.size)).T, acov)
-    big_sigma = np.tensordot(a, shape_at(np.abs(idx[:, None] - idx[None, :])), 1)
+    big_sigma = np.tensordot(a, shape_at(np.abs(idx[:, None] - idx[None, :])), 1)  # 0 across runs
     gls = _to_plant_keys(np.linalg.inv(jac.T @ np.linalg.solve(big_sigma, jac)), names)
 
     lags = int(np.ceil(4 * est.sigma_s * 600.0 / est.decimate))
@@ -365,13 +371,13 @@ def one_seed(seed: int) -> dict[str, Any]:
     """One experiment: simulate, fit, and the Cramer-Rao bound at the truth."""
     profile = excitation(HONESTY_S, PROFILE_SEED)
     run = simulate(WORN, ParameterFile(), profile, HONESTY_S, seed=NOISE_SEED0 + seed).run
-    fit = LeastSquaresEstimator().fit([run], PRIOR)
+    runs = [run, *breakaway_runs(WORN, seed=BREAKAWAY_SEED0 + 10 * seed)]
+    fit = LeastSquaresEstimator().fit(runs, PRIOR)
     free = [n for n in ESTIMATED if fit.identified_[n]]
-    quant = fit.diagnostics_.get("quantization", {})
-    corr = quant.get("correction", {})
-    raw = {n: fit.params_[n] - (corr.get(n) or 0.0) for n in free}
-    # the statistical part of the reported std: without the systematic floors
-    floors = [quant.get("systematic_std", {}), fit.diagnostics_.get("method_bias_std", {})]
+    # the statistical part of the reported std: without the systematic parts
+    floors = [
+        fit.diagnostics_.get(k, {}).get("systematic_std", {}) for k in ("quantization", "timing")
+    ] + [fit.diagnostics_.get("method_bias_std", {})]
     stat = {
         n: float(np.sqrt(max(fit.std_[n] ** 2 - sum(f.get(n, 0.0) ** 2 for f in floors), 0.0)))
         for n in free
@@ -382,8 +388,7 @@ def one_seed(seed: int) -> dict[str, Any]:
         "std": dict(fit.std_),
         "std_stat": stat,
         "identified": dict(fit.identified_),
-        "raw": raw,  # before the quantization correction
-        "crb": cramer_rao(run, free),
+        "crb": cramer_rao(runs, free),
     }
 
 
@@ -405,9 +410,8 @@ def honesty(seeds: int, processes: int) -> dict[str, Any]:
     ]
     crb_rows = [
         "| parameter | CRB std (n / tau) | CRB std (GLS) | HAC sandwich std at the truth "
-        "| empirical std | efficiency (n / tau) | efficiency (GLS) | empirical std before "
-        "the quantization correction | its efficiency (n / tau) |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| empirical std | efficiency (n / tau) | efficiency (GLS) |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     info: dict[str, Any] = {"wall": wall, "ratios": {}, "ratios_stat": {}, "eff": {},
                             "eff_gls": {}}  # fmt: skip
@@ -416,12 +420,11 @@ def honesty(seeds: int, processes: int) -> dict[str, Any]:
         got = [r for r in results if r["identified"][n]]
         if len(got) < 3:
             rows.append(f"| {n} | {truth:.4g} | {len(got)}/{seeds} | | | | | | | |")
-            crb_rows.append(f"| {n} | not identified ({len(got)}/{seeds}) | | | | | | | |")
+            crb_rows.append(f"| {n} | not identified ({len(got)}/{seeds}) | | | | | |")
             continue
         e = np.array([r["params"][n] for r in got])
         s = np.array([r["std"][n] for r in got])
         stat = np.array([r["std_stat"][n] for r in got])
-        raw = np.array([r["raw"][n] for r in got])
         spread = float(np.std(e, ddof=1))
         within = float(np.mean(np.abs(e - truth) <= 3 * s))
         info["ratios"][n] = ratio = spread / float(s.mean())
@@ -436,11 +439,10 @@ def honesty(seeds: int, processes: int) -> dict[str, Any]:
             return float(np.sqrt(np.mean([r["crb"][key][n] for r in got])))
 
         crb, gls, hac = bound("var"), bound("var_gls"), bound("var_hac")
-        raw_spread = float(np.std(raw, ddof=1))
         info["eff"][n], info["eff_gls"][n] = crb / spread, gls / spread
         crb_rows.append(
             f"| {n} | {crb:.3g} | {gls:.3g} | {hac:.3g} | {spread:.3g} | {crb / spread:.2f} "
-            f"| {gls / spread:.2f} | {raw_spread:.3g} | {crb / raw_spread:.2f} |"
+            f"| {gls / spread:.2f} |"
         )
     for key in ("s2", "tau", "tau_truncated", "acf_model_share", "n"):
         info[key] = float(np.mean([r["crb"][key] for r in results]))
@@ -508,15 +510,18 @@ def main() -> None:
         ls_text,
         sp["split"] + ".",
         "",
-        f"Honesty: the same {HONESTY_S:.0f} s experiment (excitation profile seed "
-        f"{PROFILE_SEED}) with {args.seeds} sensor-noise seeds ({NOISE_SEED0} to "
-        f"{NOISE_SEED0 + args.seeds - 1}), least squares as shipped, prior Table 1; "
+        f"Honesty: the same calibration set, a {HONESTY_S:.0f} s excitation log (profile "
+        f"seed {PROFILE_SEED}) and a breakaway test (3 slow leader ramps each way, "
+        "`calib.sim.breakaway_test`), the set the README asks for, with "
+        f"{args.seeds} sensor-noise seeds ({NOISE_SEED0} to "
+        f"{NOISE_SEED0 + args.seeds - 1}; breakaway runs {BREAKAWAY_SEED0} + 10 seed ...), "
+        "least squares as shipped, prior Table 1; "
         f"{info['wall']:.0f} s wall with {args.processes} processes. Ratio = empirical std "
         "over the seeds / mean reported std: "
-        f"{_band(info['ratios'])}. The reported std carries systematic floors (the "
-        "quantization check's half shift and, where the estimator has it, the method-bias "
+        f"{_band(info['ratios'])}. The reported std carries systematic parts (the "
+        "quantization check's half shift, the timing check's shift and the method-bias "
         "floor `METHOD_BIAS`) that no seed-to-seed spread can show; the statistical std is "
-        "the reported one with those floors removed in quadrature (the HAC part alone): "
+        "the reported one with those removed in quadrature (the HAC part alone): "
         f"{_band(info['ratios_stat'])}. 'Within 3 reported std' also counts the bias "
         "(mean error), which the spread does not.",
         "",
@@ -556,8 +561,7 @@ def main() -> None:
         "signals; an output-error or full-likelihood estimator on the raw samples could do "
         "better. Efficiency = CRB std / empirical std (1 = efficient; its square is the "
         f"variance ratio): {_range(info['eff'])} (n / tau), {_range(info['eff_gls'])} "
-        "(GLS). The quantization correction (a third of the shift to a second fit) adds "
-        "variance, so the raw LS spread before it is shown too.",
+        "(GLS).",
         "",
         *info["crb_rows"],
     ])  # fmt: skip

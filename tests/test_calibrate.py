@@ -39,6 +39,7 @@ WORN = ROOT / "datasets" / "params" / "worn-truth.yaml"
 LOGS = ROOT / "datasets" / "logs"
 EXCITE = LOGS / "worn-excite.mcap"  # 60 s, excitation, worn joint, Table 1 controller
 EXCITE_ROS2 = LOGS / "worn-excite-ros2.mcap"  # the same samples as ROS 2 CDR
+BREAKAWAY = LOGS / "worn-breakaway.mcap"  # the breakaway test: 3 slow leader ramps each way
 EQ21 = LOGS / "worn-eq21.csv.gz"  # 20 s of eq (21): the cheap log for the failure paths
 DRAWS = 4
 LINK_COUNT = 2 * math.pi / SimConfig().link_counts  # rad: one link-encoder count (3.1e-4)
@@ -107,6 +108,27 @@ def test_cli_writes_a_file_close_to_the_truth(cli_run, table1, truth):
         # the Table 1 value of mu_d is 10-25 % off: the file must have moved away from it
         assert abs(new[f"mu_d_{worm}"] - table1[f"mu_d_{worm}"]) > 0.05 * table1[f"mu_d_{worm}"]
         assert new[f"mu_s_{worm}"] >= new[f"mu_d_{worm}"]  # static never below dynamic
+
+
+def test_calibration_set_identifies_the_dampings_and_mu_s(tmp_path, table1, truth):
+    """The README's main command: the motion log and the breakaway test together."""
+    out = tmp_path / "joint.yaml"
+    r = calibrate([EXCITE, BREAKAWAY], out, TABLE1, draws=DRAWS, seed=0)
+    assert r.status == "written", r.message
+    doc = load_params(out, node=None)
+    new, cal = doc.plant.as_dict(), doc.calibration
+    for worm in ("alpha", "beta"):
+        # dampings: 10 % is the issue's tolerance (measured +0.4 / +0.8 %; Table 1 is
+        # 23 / 17 % off, so the file must have moved to the truth)
+        assert new[f"C_{worm}"] == pytest.approx(truth[f"C_{worm}"], rel=0.10)
+        assert abs(new[f"C_{worm}"] - table1[f"C_{worm}"]) > 0.10 * table1[f"C_{worm}"]
+        # mu_s from the breakaways, not the mu_s/mu_d ratio rule: 5 % (measured < 1 %)
+        assert new[f"mu_s_{worm}"] == pytest.approx(truth[f"mu_s_{worm}"], rel=0.05)
+        assert f"mu_s_{worm}" in cal["std"]
+        for key in (f"C_{worm}", f"mu_s_{worm}", f"mu_d_{worm}"):
+            assert abs(new[key] - truth[key]) < 3 * cal["std"][key], key
+    # the open-loop breakaway log is predicted from its own held-out events
+    assert r.validation.fit_percent is not None and r.validation.fit_percent > 80.0
 
 
 def test_cli_keeps_what_the_data_did_not_identify(cli_run, table1):

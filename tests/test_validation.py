@@ -249,6 +249,23 @@ def test_prediction_of_the_true_plant_fits_its_log(worn, table1, excite_run):
     assert old["rms_error_rad"] > 10 * p["rms_error_rad"]
 
 
+def test_prediction_never_spans_a_gap(worn, table1):
+    """A breakaway test is one log of separate events (each restarts from theta = 0)."""
+    run = read_run(ROOT / "datasets" / "logs" / "worn-breakaway.mcap")
+    segs = run.segments()
+    assert len(segs) == 6
+    p = prediction_check(run, worn.plant, table1)
+    t = run.data["t"].to_numpy()
+    start = int(np.searchsorted(t, t[0] + p["start_s"]))
+    seg = next(g for g in segs if g.start <= start < g.stop)
+    # the window ends with its event (one period of rounding), not at the log's end
+    assert p["duration_s"] <= t[seg.stop - 1] - t[start] + 2.0 / RATE
+    # within one event the true plant reproduces the breakaway and the run-up
+    assert p["fit_percent"] > 90.0
+    # Table 1's mu_s (20 % low) breaks away early: the prediction runs off
+    assert prediction_check(run, table1.plant, table1)["fit_percent"] < p["fit_percent"] - 50
+
+
 # ---------------------------------------------------------------- calib validate
 def test_validate_command(tmp_path):
     from typer.testing import CliRunner

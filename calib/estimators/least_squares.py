@@ -3,14 +3,18 @@
 ``LeastSquaresEstimator(...).fit(runs, prior)``, scikit-learn style: results in
 ``params_``, ``std_``, ``cov_``, ``identified_``, ``reasons_``, ``diagnostics_``.
 
-Per run: link speed and acceleration from a zero-phase Savitzky-Golay
-differentiator of the finest angle channel, per segment; the samples in case I
-(moving, away from stops, both flanks loaded under the current estimate) enter a
-bounded ``scipy.optimize.least_squares`` fit, each residual divided by its
-predicted standard deviation (sensor noise propagated through eq (7)). The
-covariance is ``s^2 (J^T J)^-1`` with the weighted residual variance ``s^2``. A
-parameter whose relative standard deviation exceeds ``max_rel_std`` is marked not
-identified, frozen at its prior value, and the fit is repeated without it.
+Per run: link speed and acceleration from a zero-phase Gaussian differentiator
+of the finest angle channel (the torques through the same filter), per segment;
+the samples in case I (moving, away from stops, both flanks loaded under the
+current estimate) enter a bounded ``scipy.optimize.least_squares`` fit, each
+residual divided by its predicted standard deviation (sensor noise propagated
+through eq (7)). The covariance is the HAC sandwich of the filtered residuals,
+plus the systematic parts the estimator measures by refitting: encoder
+quantization (``_quantization_bias``), the channels' relative timing
+(``_timing_bias``) and the method's floor (``METHOD_BIAS``). A parameter whose
+relative standard deviation exceeds ``max_rel_std``, or that lies in a near-null
+direction of the Jacobian, is marked not identified, frozen at its prior value,
+and the fit is repeated without it (docs/estimators.md).
 """
 
 from __future__ import annotations
@@ -39,6 +43,11 @@ from calib.io.run import Run
 from calib.model.params import PlantParams
 
 ACF_LAGS = 25  # lags (in used samples) of the residual correlation diagnostics
+
+#: the timing check's shift of the angle derivatives against the torques, in samples:
+#: half a period (0.83 ms at 600 Hz), the difference between DATA.md's "held" and
+#: "sampled" torque conventions, the scale of what a rig's logging leaves ambiguous
+TIMING_SHIFT = 0.5
 
 #: the Stribeck curve's parameters: seen only in slow motion
 STRIBECK = {"mu_s_alpha", "mu_s_beta", "epsilon"}
@@ -91,6 +100,16 @@ def _mid(x: NDArray[np.float64]) -> NDArray[np.float64]:
     return out
 
 
+def _later(x: NDArray[np.float64], f: float) -> NDArray[np.float64]:
+    """Values ``f`` samples later (|f| < 1), linear interpolation; smooth signals only."""
+    out = np.full_like(x, np.nan)
+    if f >= 0:
+        out[:-1] = x[:-1] + f * (x[1:] - x[:-1])
+    else:
+        out[1:] = x[1:] + f * (x[1:] - x[:-1])
+    return out
+
+
 def _dilate(mask: NDArray[np.bool_], n: int) -> NDArray[np.bool_]:
     if n <= 0:
         return mask
@@ -123,8 +142,12 @@ class LeastSquaresEstimator:
         quantization_check: refit with the encoders at twice their count, correct
             the estimate for the quantization bias and add its systematic std
             (calib/estimators/quantization.py).
+        timing_check: refit with the angle derivatives ``TIMING_SHIFT`` of a period
+            later than the torques and add the shift to the std (``_timing_bias``).
         method_bias: add the method's bias measured on simulated logs
             (``parameters.METHOD_BIAS``) to the std, as a systematic floor.
+        timing_shift: samples by which the angle derivatives are moved later (the
+            timing check's refit; 0 otherwise).
     """
 
     sigma_s: float = 0.03
@@ -138,7 +161,9 @@ class LeastSquaresEstimator:
     cross_validate: bool = True
     stribeck_check: bool = True
     quantization_check: bool = True
+    timing_check: bool = True
     method_bias: bool = True
+    timing_shift: float = 0.0
 
     params_: dict[str, float] = field(init=False, default_factory=dict)
     std_: dict[str, float] = field(init=False, default_factory=dict)
@@ -180,6 +205,8 @@ class LeastSquaresEstimator:
                 # half a period of skew is a phase lag that J_T turns into a damping
                 # error of J_T w^2 T/2 (docs/estimators.md)
                 tu_f, thd, thdd = _mid(tu_f), _mid(thd), _mid(thdd)
+            if self.timing_shift:  # the timing check's refit (_timing_bias)
+                thd, thdd = _later(thd, self.timing_shift), _later(thdd, self.timing_shift)
             x = Samples(tu_f, f0(d["tau_m_alpha"].to_numpy()), f0(tmb), thd, thdd, single)
             n = int(2 * TRUNCATE * sig) | 1
             slow = ~kin.valid | (np.abs(np.nan_to_num(kin.theta_dot)) < self.min_speed)
@@ -261,6 +288,8 @@ class LeastSquaresEstimator:
             self.diagnostics_["stribeck_check"] = {**check, "passed": not why}
         if self.quantization_check:
             self._quantization_bias(runs, prior, frozen)
+        if self.timing_check:
+            self._timing_bias(runs, prior, frozen)
         if self.method_bias:
             self._method_bias()
         if self.cross_validate:
@@ -291,8 +320,9 @@ class LeastSquaresEstimator:
         3 combined std (docs/estimators.md).
         """
         other = dataclasses.replace(
-            self, min_speed=1.5 * self.min_speed, quantization_check=False, method_bias=False,
-            cross_validate=False, stribeck_check=False, frozen=tuple(sorted(frozen)),
+            self, min_speed=1.5 * self.min_speed, quantization_check=False, timing_check=False,
+            method_bias=False, cross_validate=False, stribeck_check=False,
+            frozen=tuple(sorted(frozen)),
         ).fit(runs, prior)  # fmt: skip
         self.diagnostics_["stribeck_check"] = {
             "min_speed": other.min_speed,
@@ -385,8 +415,8 @@ class LeastSquaresEstimator:
             self.diagnostics_["quantization"] = {"applied": False, "why": "no quantized encoder"}
             return
         ref = dataclasses.replace(
-            self, quantization_check=False, cross_validate=False, method_bias=False,
-            frozen=tuple(sorted(frozen)),
+            self, quantization_check=False, timing_check=False, cross_validate=False,
+            method_bias=False, frozen=tuple(sorted(frozen)),
         )  # fmt: skip
         other = ref.fit([r for r, _ in coarse], prior)
         shift, systematic = {}, {}
@@ -397,9 +427,11 @@ class LeastSquaresEstimator:
                 shift[n] = None
                 continue
             d = self.params_[n] - other.params_[n]
-            lo, hi = BOUNDS[n]
-            self.params_[n] = float(np.clip(self.params_[n] + d / 3.0, lo, hi))
-            systematic[n] = 0.5 * abs(d)
+            # the coarser fit carries extra, independent noise: its std^2 less ours is
+            # the shift's variance with no bias at all (Hausman); only the excess is
+            # systematic, half of it spanning the quadratic and linear laws
+            noise_var = max(other.std_[n] ** 2 - self.std_[n] ** 2, 0.0)
+            systematic[n] = 0.5 * float(np.sqrt(max(d * d - noise_var, 0.0)))
             self.std_[n] = float(np.hypot(self.std_[n], systematic[n]))
             shift[n] = d
         if self.cov_ is not None:
@@ -409,9 +441,41 @@ class LeastSquaresEstimator:
         self.diagnostics_["quantization"] = {
             "applied": True,
             "shift_at_twice_the_count": shift,
-            "correction": {n: (d / 3.0 if d is not None else None) for n, d in shift.items()},
             "systematic_std": systematic,
         }
+
+    def _timing_bias(self, runs: Sequence[Run], prior: PlantParams, frozen: set[str]) -> None:
+        """Add the estimate's sensitivity to the channels' relative timing to its std.
+
+        DATA.md's timing (torques held over the period, angles at its start) is
+        the model; a rig's latching, and the current loop's shape within the
+        period, are known only to a fraction of it. The parameters that rest on
+        the phase between speed and torque (the dampings, when speed follows the
+        load, docs/estimators.md) move with it: refit with the angle derivatives
+        ``TIMING_SHIFT`` of a period later and add the whole shift as a
+        systematic std.
+        """
+        other = dataclasses.replace(
+            self, timing_shift=TIMING_SHIFT, quantization_check=False, timing_check=False,
+            stribeck_check=False, cross_validate=False, method_bias=False,
+            frozen=tuple(sorted(frozen)),
+        ).fit(runs, prior)  # fmt: skip
+        shift, systematic = {}, {}
+        for n in ESTIMATED:
+            if not self.identified_[n]:
+                continue
+            if not other.identified_[n]:
+                shift[n] = None
+                continue
+            shift[n] = self.params_[n] - other.params_[n]
+            systematic[n] = abs(shift[n])
+            self.std_[n] = float(np.hypot(self.std_[n], systematic[n]))
+        if self.cov_ is not None:
+            for k, n in enumerate(self.cov_names_):
+                if n in systematic:
+                    self.cov_[k, k] += systematic[n] ** 2
+        self.diagnostics_["timing"] = {"shift_samples": TIMING_SHIFT, "shift": shift,
+                                       "systematic_std": systematic}  # fmt: skip
 
     def _nothing(self, prior: PlantParams, frozen: set[str],
                  prep: _Prepared) -> tuple[_Prepared, set[str]]:  # fmt: skip

@@ -2,19 +2,18 @@
 
 Encoder counts put an error of up to half a count on every angle. After the
 smoothing differentiator that error is small but not independent of the motion
-(errors in the regressors of eq (7)), and it biases the parameters that rest on
-speed differences, the dampings most (10 to 20 % low with 2000-count worm
-encoders, docs/estimators.md). The noise model of the covariance cannot see a
-bias, so the estimator measures it: it refits on the same run with every encoder
-re-quantized to twice its count (``coarsen``) and takes the shift.
+(errors in the regressors of eq (7)). The noise model of the covariance cannot
+see a bias, so the estimator looks for one: it refits on the same run with every
+encoder re-quantized to twice its count (``coarsen``) and takes the shift.
 
-If the bias grows as the square of the count (the variance of the quantization
-error, as for errors in variables), the fit at count ``q`` carries ``b`` and the
-one at ``2q`` carries ``4b``, so ``b = (a - a_2q)/3`` is the correction. If it
-grows linearly, ``b = a - a_2q``. The estimator applies the quadratic correction
-and adds half the shift, ``|a - a_2q|/2``, as a systematic std that spans both
-laws (docs/estimators.md; tests/test_ls_estimator.py checks it on quantized
-logs).
+The coarser fit also carries more noise, independent of ours, so part of the
+shift is noise: its variance is the coarse fit's std^2 less ours (a Hausman
+comparison). Only the excess counts as systematic; half of it is added to the
+std (with a bias growing as the count or as its square, half spans both). It
+is a check, not a correction: measured on simulated logs, the dampings' bias
+on closed-loop logs does not come from quantization (the same fit on the true
+worm angles is as low), so shifting the estimate by it would add noise
+(docs/estimators.md; tests/test_ls_estimator.py).
 """
 
 from __future__ import annotations

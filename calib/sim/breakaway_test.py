@@ -11,6 +11,7 @@ motion; the estimator sees only the logged channels.
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 
 from calib.io.run import Run
 from calib.model import mechanics as mech
@@ -42,3 +43,21 @@ def breakaway_runs(plant: PlantParams, cycles: int = 3, follower: float = 0.15,
                            open_loop_torques=tm, metadata={"test": "breakaway"})  # fmt: skip
             runs.append(res.run)
     return runs
+
+
+def breakaway_log(plant: PlantParams, gap_s: float = 1.0, **kwargs) -> Run:
+    """The breakaway test as one log: the runs of ``breakaway_runs`` one after another.
+
+    ``gap_s`` of no samples between events splits them into segments (DATA.md: a gap
+    longer than 10 periods), so no filter spans two events; times follow on.
+    """
+    runs = breakaway_runs(plant, **kwargs)
+    parts, t0 = [], 0.0
+    for r in runs:
+        d = r.data.copy()
+        d["t"] = d["t"] - d["t"].iloc[0] + t0
+        t0 = float(d["t"].iloc[-1]) + gap_s
+        parts.append(d)
+    meta = {**runs[0].metadata, "test": "breakaway", "events": str(len(runs))}
+    meta.pop("seed", None)
+    return Run(pd.concat(parts, ignore_index=True), meta)

@@ -72,6 +72,8 @@ def prediction_traces(run: Run, plant: PlantParams, controller: ParameterFile,
     if k0 is None or "tau_m_alpha" not in d:
         return None
     k1 = int(np.searchsorted(t, t[k0] + max_s))
+    # never across a gap (DATA.md): a log of several test events restarts in each
+    k1 = min(k1, next(g.stop for g in run.segments() if g.start <= k0 < g.stop))
     seg = d.iloc[k0:k1]
     single = "tau_m_beta" not in seg
     tm_b = np.zeros(len(seg)) if single else seg["tau_m_beta"].to_numpy()
