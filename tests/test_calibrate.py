@@ -110,7 +110,7 @@ def test_cli_writes_a_file_close_to_the_truth(cli_run, table1, truth):
         assert new[f"mu_s_{worm}"] >= new[f"mu_d_{worm}"]  # static never below dynamic
 
 
-def test_calibration_set_identifies_the_dampings_and_mu_s(tmp_path, table1, truth):
+def test_calibration_set_identifies_the_dampings_mu_s_and_epsilon(tmp_path, table1, truth):
     """The README's main command: the motion log and the breakaway test together."""
     out = tmp_path / "joint.yaml"
     r = calibrate([EXCITE, BREAKAWAY], out, TABLE1, draws=DRAWS, seed=0)
@@ -127,6 +127,12 @@ def test_calibration_set_identifies_the_dampings_and_mu_s(tmp_path, table1, trut
         assert f"mu_s_{worm}" in cal["std"]
         for key in (f"C_{worm}", f"mu_s_{worm}", f"mu_d_{worm}"):
             assert abs(new[key] - truth[key]) < 3 * cal["std"][key], key
+    # epsilon from the breakaway run-ups (output error): 30 % (measured -13 %)
+    assert new["epsilon"] == pytest.approx(truth["epsilon"], rel=0.30)
+    assert (
+        "epsilon" in cal["std"]
+        and abs(new["epsilon"] - truth["epsilon"]) < 3 * cal["std"]["epsilon"]
+    )
     # the open-loop breakaway log is predicted from its own held-out events
     assert r.validation.fit_percent is not None and r.validation.fit_percent > 80.0
 

@@ -11,6 +11,7 @@ from calib.estimators.breakaway import BreakawayEstimator
 from calib.estimators.ekf import TRACKED, DriftEKF
 from calib.estimators.least_squares import LeastSquaresEstimator
 from calib.estimators.parameters import ESTIMATED
+from calib.estimators.runup import RunupEstimator
 from calib.io.run import Run
 from calib.model.params import PlantParams
 
@@ -94,6 +95,7 @@ def _with_breakaway(out: dict[str, Any], runs: Sequence[Run], prior: PlantParams
         "params": b.params_, "std": b.std_, "identified": b.identified_,
         "reasons": b.reasons_, **b.diagnostics_,
     }  # fmt: skip
+    mu_s = [(b.params_[n], b.std_[n]) for n in ("mu_s_alpha", "mu_s_beta")]
     for n in ("mu_s_alpha", "mu_s_beta"):
         if not b.identified_[n]:
             continue
@@ -117,3 +119,28 @@ def _with_breakaway(out: dict[str, Any], runs: Sequence[Run], prior: PlantParams
                 cov[:-1, :-1] = np.asarray(out["cov"])
             cov[-1, -1] = std**2
             out["cov"], out["cov_names"] = cov.tolist(), [*names, n]
+    if all(b.identified_.values()) and not out["identified"]["epsilon"]:
+        _with_runup(out, runs, prior, mu_s)
+
+
+def _with_runup(out: dict[str, Any], runs: Sequence[Run], prior: PlantParams,
+                mu_s: list[tuple[float, float]]) -> None:  # fmt: skip
+    """epsilon from the breakaway run-ups (output error), on the estimates so far."""
+    plant = prior.with_values(**{n: v for n, v in out["params"].items() if n in ESTIMATED})
+    r = RunupEstimator().fit(runs, plant, (mu_s[0][0], mu_s[1][0]), (mu_s[0][1], mu_s[1][1]))
+    out["diagnostics"]["runup"] = {"params": r.params_, "std": r.std_,
+                                   "identified": r.identified_, "reasons": r.reasons_,
+                                   **r.diagnostics_}  # fmt: skip
+    if not r.identified_["epsilon"]:
+        out["reasons"]["epsilon"] += f"; breakaway run-ups: {r.reasons_['epsilon']}"
+        return
+    out["params"]["epsilon"], out["std"]["epsilon"] = r.params_["epsilon"], r.std_["epsilon"]
+    out["identified"]["epsilon"] = True
+    out["reasons"].pop("epsilon", None)
+    names = list(out["cov_names"])
+    size = len(names) + 1
+    cov = np.zeros((size, size))  # separate data: no correlation with the LS parameters
+    if names:
+        cov[:-1, :-1] = np.asarray(out["cov"])
+    cov[-1, -1] = r.std_["epsilon"] ** 2
+    out["cov"], out["cov_names"] = cov.tolist(), [*names, "epsilon"]

@@ -27,15 +27,17 @@ BOUNDS: dict[str, tuple[float, float]] = {
 #: where the estimator's checks (quantization, timing) do not see it (mean error over
 #: 50 seeds of the quantized calibration set, rounded up; benchmarks/RESULTS.md,
 #: "Estimators"): the worm inertias -0.1 %. mu_d and the dampings have none left
-#: over: the timing check covers them. The Stribeck and link terms keep coarse floors
-#: for when they are identified at all. Added in quadrature to the std, so that a
-#: bias the noise model cannot see is not reported as a significant change.
+#: over: the timing check covers them. epsilon: the breakaway run-up fit's rms error
+#: over 12 seeds of the simulated breakaway test (calib/estimators/runup.py), 7 %. The
+#: other Stribeck and link terms keep coarse floors for when they are identified.
+#: Added in quadrature to the std, so that a bias the noise model cannot see is not
+#: reported as a significant change.
 METHOD_BIAS: dict[str, float] = {
     "mu_s_alpha": 0.05,
     "mu_s_beta": 0.05,
     "mu_d_alpha": 0.0,
     "mu_d_beta": 0.0,
-    "epsilon": 0.10,
+    "epsilon": 0.07,
     "J_theta": 0.10,
     "J_alpha": 0.001,
     "J_beta": 0.001,
