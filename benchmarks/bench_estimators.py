@@ -54,6 +54,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _results import write_section
 
+from calib.estimators.api import estimate
 from calib.estimators.derivatives import kernels
 from calib.estimators.ekf import DriftEKF
 from calib.estimators.equation import Samples, contact_ok, terms
@@ -372,22 +373,29 @@ def one_seed(seed: int) -> dict[str, Any]:
     profile = excitation(HONESTY_S, PROFILE_SEED)
     run = simulate(WORN, ParameterFile(), profile, HONESTY_S, seed=NOISE_SEED0 + seed).run
     runs = [run, *breakaway_runs(WORN, seed=BREAKAWAY_SEED0 + 10 * seed)]
-    fit = LeastSquaresEstimator().fit(runs, PRIOR)
-    free = [n for n in ESTIMATED if fit.identified_[n]]
+    # what calibrate runs: least squares, the breakaway mu_s, the run-up epsilon
+    out = estimate(runs, PRIOR)
+    ls = out["diagnostics"]["ls"]
+    free = [n for n in ESTIMATED if ls["identified"][n]]
     # the statistical part of the reported std: without the systematic parts
-    floors = [
-        fit.diagnostics_.get(k, {}).get("systematic_std", {}) for k in ("quantization", "timing")
-    ] + [fit.diagnostics_.get("method_bias_std", {})]
+    floors = [ls.get(k, {}).get("systematic_std", {}) for k in ("quantization", "timing")]
+    floors.append(ls.get("method_bias_std", {}))
     stat = {
-        n: float(np.sqrt(max(fit.std_[n] ** 2 - sum(f.get(n, 0.0) ** 2 for f in floors), 0.0)))
+        n: float(np.sqrt(max(out["std"][n] ** 2 - sum(f.get(n, 0.0) ** 2 for f in floors), 0.0)))
         for n in free
     }
+    if out["identified"]["epsilon"] and "epsilon" not in free:  # the run-up fit's own part
+        runup = out["diagnostics"]["runup"]
+        stat["epsilon"] = runup["statistical_rel_std"] * out["params"]["epsilon"]
+    for n in ("mu_s_alpha", "mu_s_beta"):  # the breakaway estimate carries no floor
+        if out["identified"][n] and n not in free:
+            stat[n] = out["std"][n]
     return {
         "seed": seed,
-        "params": dict(fit.params_),
-        "std": dict(fit.std_),
+        "params": dict(out["params"]),
+        "std": {n: (v if v is not None else float("nan")) for n, v in out["std"].items()},
         "std_stat": stat,
-        "identified": dict(fit.identified_),
+        "identified": dict(out["identified"]),
         "crb": cramer_rao(runs, free),
     }
 
@@ -434,6 +442,11 @@ def honesty(seeds: int, processes: int) -> dict[str, Any]:
             f"| {spread:.3g} | {s.mean():.3g} | {ratio:.2f} | {stat.mean():.3g} "
             f"| {ratio_stat:.2f} | {100 * within:.0f} % |"
         )
+
+        if any(n not in r["crb"]["var"] for r in got):
+            crb_rows.append(f"| {n} | not a least-squares parameter here (breakaway / "
+                            "run-up estimate) | | | | | |")  # fmt: skip
+            continue
 
         def bound(key: str, got=got, n=n) -> float:  # rms over the seeds
             return float(np.sqrt(np.mean([r["crb"][key][n] for r in got])))

@@ -1,4 +1,4 @@
-"""epsilon from the run-ups of a simulated breakaway test (output error), known truth.
+"""mu_s and epsilon from the run-ups of a simulated breakaway test (output error).
 
 The breakaway test is the rig's: 2000-count worm encoders, 12-bit torques with
 noise, open-loop leader ramps at 0.05 N m/s against a follower holding 0.15 N m.
@@ -23,10 +23,10 @@ WORN = PlantParams().with_values(mu_s_alpha=0.15, mu_d_alpha=0.125, mu_s_beta=0.
 START = WORN.with_values(epsilon=0.002)  # the fit starts 2x off
 
 
-def _mu_s(runs):
+def _start(runs):
+    """The fit's start: epsilon 2x off, mu_s from the onsets (2 to 4 % high)."""
     b = BreakawayEstimator().fit(runs, WORN)
-    names = ("mu_s_alpha", "mu_s_beta")
-    return tuple(b.params_[n] for n in names), tuple(b.std_[n] for n in names)
+    return START.with_values(mu_s_alpha=b.params_["mu_s_alpha"], mu_s_beta=b.params_["mu_s_beta"])
 
 
 @pytest.fixture(scope="module")
@@ -36,15 +36,26 @@ def runs():
 
 @pytest.fixture(scope="module")
 def fitted(runs):
-    return RunupEstimator().fit(runs, START, *_mu_s(runs))
+    return RunupEstimator().fit(runs, _start(runs))
 
 
 def test_epsilon_within_30_percent_and_3_std(fitted):
     assert fitted.identified_["epsilon"], fitted.reasons_
     eps, std = fitted.params_["epsilon"], fitted.std_["epsilon"]
-    # the issue's tolerance with slow segments; measured -15 to +4 % over 12 seeds
+    # the issue's tolerance with slow segments; measured -8 to +16 % over 12 seeds
     assert abs(eps / WORN.epsilon - 1) < 0.30
     assert abs(eps - WORN.epsilon) < 3 * std
+
+
+def test_mu_s_refined_to_well_within_5_percent(fitted, runs):
+    b = BreakawayEstimator().fit(runs, WORN)
+    for name in ("mu_s_alpha", "mu_s_beta"):
+        assert fitted.identified_[name], fitted.reasons_
+        truth = getattr(WORN, name)
+        # measured within 0.3 % over 12 seeds; the onset fit it starts from is 2 to 4 % high
+        assert abs(fitted.params_[name] / truth - 1) < 0.01, name
+        assert abs(fitted.params_[name] - truth) < 3 * fitted.std_[name], name
+        assert abs(fitted.params_[name] - truth) < abs(b.params_[name] - truth), name
     # the crossing-time residuals are the encoders' one-sample timing noise: the
     # residual variance in units of (T^2 / 12) is near 1 when the model fits
     assert 0.8 < fitted.diagnostics_["residual_var"] < 2.0
@@ -54,15 +65,16 @@ def test_epsilon_within_30_percent_and_3_std(fitted):
 def test_one_direction_is_not_enough(runs):
     neg = [r for r in runs if np.mean(r.data["tau_m_alpha"]) < 0]  # alpha leads negative
     assert 0 < len(neg) < len(runs)
-    r = RunupEstimator().fit(neg, START, *_mu_s(runs))
-    assert not r.identified_["epsilon"]
+    r = RunupEstimator().fit(neg, _start(runs))
+    for name in ("mu_s_alpha", "mu_s_beta", "epsilon"):
+        assert not r.identified_[name]
+        assert "both" in r.reasons_[name]
     assert r.params_["epsilon"] == START.epsilon  # never a number the data did not give
-    assert "both" in r.reasons_["epsilon"]
 
 
 def test_closed_loop_log_has_no_clean_run_ups():
     res = simulate(WORN, ParameterFile(), excitation(20.0, 5), 20.0, SimConfig(), seed=5)
-    r = RunupEstimator().fit([res.run], START, (0.15, 0.176), (0.005, 0.005))
+    r = RunupEstimator().fit([res.run], START)
     assert not r.identified_["epsilon"]
     assert r.params_["epsilon"] == START.epsilon
 
@@ -78,12 +90,12 @@ def test_one_log_of_events_gives_the_same_epsilon(fitted):
     for a, b in zip(one, apart, strict=True):
         assert np.allclose(a.crossings[0][0], b.crossings[0][0], atol=1e-9)
         assert np.array_equal(a.torques, b.torques)
-    r = RunupEstimator().fit([log], START, *_mu_s([log]))
+    r = RunupEstimator().fit([log], _start([log]))
     assert r.identified_["epsilon"]
     # the same samples with times shifted by whole seconds: the optimizer's path over the
     # plant's 12 kHz onset steps differs at the last digit, and the estimates by 3.5 %,
     # inside the statistical std (3.7 %): the fit is that flat there
-    stat = fitted.diagnostics_["statistical_rel_std"] * fitted.params_["epsilon"]
+    stat = fitted.diagnostics_["statistical_std"]["epsilon"]
     assert abs(r.params_["epsilon"] - fitted.params_["epsilon"]) < 1.5 * stat
 
 
@@ -92,10 +104,14 @@ def test_estimate_uses_the_run_ups_when_ls_cannot(runs):
     out = estimate([motion.run, *runs], PlantParams())
     ls = out["diagnostics"]["ls"]
     assert "runup" in out["diagnostics"]
-    assert out["identified"]["epsilon"], out["reasons"].get("epsilon")
-    assert abs(out["params"]["epsilon"] / WORN.epsilon - 1) < 0.30
-    assert abs(out["params"]["epsilon"] - WORN.epsilon) < 3 * out["std"]["epsilon"]
-    # it enters the covariance on its own (separate data)
-    k = out["cov_names"].index("epsilon")
-    assert np.asarray(out["cov"])[k, k] == pytest.approx(out["std"]["epsilon"] ** 2)
+    for name, tol in (("epsilon", 0.30), ("mu_s_alpha", 0.05), ("mu_s_beta", 0.05)):
+        assert out["identified"][name], out["reasons"].get(name)
+        assert abs(out["params"][name] / getattr(WORN, name) - 1) < tol, name
+        assert abs(out["params"][name] - getattr(WORN, name)) < 3 * out["std"][name], name
+        # each enters the covariance on its own (separate data)
+        k = out["cov_names"].index(name)
+        assert np.asarray(out["cov"])[k, k] == pytest.approx(out["std"][name] ** 2)
+    # the run-up's mu_s, not the onset fit's
+    run_up = out["diagnostics"]["runup"]["params"]
+    assert out["params"]["mu_s_alpha"] == pytest.approx(run_up["mu_s_alpha"])
     assert ls["samples_used"] > 0

@@ -47,7 +47,7 @@ def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls") -> 
         out["std"] = {n: _clean(ls.std_[n]) for n in ESTIMATED}
         out["identified"] = dict(ls.identified_)
         out["reasons"] = dict(ls.reasons_)
-        out["diagnostics"]["ls"] = ls.diagnostics_
+        out["diagnostics"]["ls"] = {**ls.diagnostics_, "identified": dict(ls.identified_)}
         keep = [k for k, n in enumerate(ls.cov_names_) if ls.identified_.get(n)]
         if ls.cov_ is not None and keep:
             out["cov"] = ls.cov_[np.ix_(keep, keep)].tolist()
@@ -84,10 +84,13 @@ def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls") -> 
 
 
 def _with_breakaway(out: dict[str, Any], runs: Sequence[Run], prior: PlantParams) -> None:
-    """Combine the breakaway estimate of mu_s (eqs 11/13) with the least-squares one.
+    """mu_s (and epsilon) from a breakaway test, combined with the least-squares ones.
 
-    Both identified: inverse-variance weighted mean. Only the breakaway one: it is
-    the estimate. The covariance gains the breakaway variance for mu_s (no
+    The onsets (eqs 11/13, ``BreakawayEstimator``) give a first mu_s; the run-up fit
+    (``RunupEstimator``, output error through the breakaway itself) refines it and
+    adds epsilon, on the least-squares estimate of the rest. Where least squares
+    also identified a parameter the two are combined by inverse variance; else the
+    test's value is the estimate. The covariance gains their variances (no
     correlation with the other parameters: separate data).
     """
     b = BreakawayEstimator().fit(runs, prior)
@@ -95,11 +98,22 @@ def _with_breakaway(out: dict[str, Any], runs: Sequence[Run], prior: PlantParams
         "params": b.params_, "std": b.std_, "identified": b.identified_,
         "reasons": b.reasons_, **b.diagnostics_,
     }  # fmt: skip
-    mu_s = [(b.params_[n], b.std_[n]) for n in ("mu_s_alpha", "mu_s_beta")]
-    for n in ("mu_s_alpha", "mu_s_beta"):
-        if not b.identified_[n]:
-            continue
-        vb, sb = b.params_[n], b.std_[n]
+    if not any(b.identified_.values()):
+        return
+    found = {n: (b.params_[n], b.std_[n]) for n in b.identified_ if b.identified_[n]}
+    if all(b.identified_.values()):
+        start = {n: v for n, v in out["params"].items() if n in ESTIMATED}
+        start.update({n: v for n, (v, _) in found.items()})
+        r = RunupEstimator().fit(runs, prior.with_values(**start))
+        out["diagnostics"]["runup"] = {"params": r.params_, "std": r.std_,
+                                       "identified": r.identified_, "reasons": r.reasons_,
+                                       **r.diagnostics_}  # fmt: skip
+        for n, ok in r.identified_.items():
+            if ok:
+                found[n] = (r.params_[n], r.std_[n])
+            elif n == "epsilon" and not out["identified"][n]:
+                out["reasons"][n] += f"; breakaway run-ups: {r.reasons_[n]}"
+    for n, (vb, sb) in found.items():
         if out["identified"][n] and out["std"][n]:
             vl, sl = out["params"][n], out["std"][n]
             w = (1 / sb**2) / (1 / sb**2 + 1 / sl**2)
@@ -119,28 +133,3 @@ def _with_breakaway(out: dict[str, Any], runs: Sequence[Run], prior: PlantParams
                 cov[:-1, :-1] = np.asarray(out["cov"])
             cov[-1, -1] = std**2
             out["cov"], out["cov_names"] = cov.tolist(), [*names, n]
-    if all(b.identified_.values()) and not out["identified"]["epsilon"]:
-        _with_runup(out, runs, prior, mu_s)
-
-
-def _with_runup(out: dict[str, Any], runs: Sequence[Run], prior: PlantParams,
-                mu_s: list[tuple[float, float]]) -> None:  # fmt: skip
-    """epsilon from the breakaway run-ups (output error), on the estimates so far."""
-    plant = prior.with_values(**{n: v for n, v in out["params"].items() if n in ESTIMATED})
-    r = RunupEstimator().fit(runs, plant, (mu_s[0][0], mu_s[1][0]), (mu_s[0][1], mu_s[1][1]))
-    out["diagnostics"]["runup"] = {"params": r.params_, "std": r.std_,
-                                   "identified": r.identified_, "reasons": r.reasons_,
-                                   **r.diagnostics_}  # fmt: skip
-    if not r.identified_["epsilon"]:
-        out["reasons"]["epsilon"] += f"; breakaway run-ups: {r.reasons_['epsilon']}"
-        return
-    out["params"]["epsilon"], out["std"]["epsilon"] = r.params_["epsilon"], r.std_["epsilon"]
-    out["identified"]["epsilon"] = True
-    out["reasons"].pop("epsilon", None)
-    names = list(out["cov_names"])
-    size = len(names) + 1
-    cov = np.zeros((size, size))  # separate data: no correlation with the LS parameters
-    if names:
-        cov[:-1, :-1] = np.asarray(out["cov"])
-    cov[-1, -1] = r.std_["epsilon"] ** 2
-    out["cov"], out["cov_names"] = cov.tolist(), [*names, "epsilon"]

@@ -17,6 +17,8 @@ ramp (a breakaway test) pins the threshold to ~1e-3 N m; the controller's jump
 from hold torque to computed torque in ordinary closed-loop logs gives wide
 observations: only onsets under a smooth ramp slower than ``MAX_RATE`` are used
 (a jump makes the onset torque an upper bound on the threshold, not a measure).
+The onset law is approximate (``ONSET_LAW_FLOOR``); this estimate is the starting
+point of the run-up fit, which simulates the breakaway itself.
 docs/estimators.md; tests/test_breakaway.py.
 """
 
@@ -35,6 +37,12 @@ from calib.model import mechanics as mech
 from calib.model.params import PlantParams
 
 NAMES = ("mu_s_alpha", "mu_s_beta")
+#: relative std floor of this estimate: the onset law (polynomial motion from rest) is
+#: wrong for the Stribeck run-up, which grows from rest exponentially, so the fitted
+#: onset comes late when the rest sits inside a count: mu_s +2.0 to +4.2 % (mean
+#: +2.9 / +2.2 %) over 12 seeds of the simulated test. The run-up fit
+#: (calib/estimators/runup.py) refines it to 0.3 %.
+ONSET_LAW_FLOOR = 0.04
 #: N m/s: a leader torque changing faster than this at onset is not a slow ramp
 MAX_RATE = 0.5
 
@@ -205,6 +213,7 @@ class BreakawayEstimator:
         self.reasons_ = {}
         for i, n in enumerate(NAMES):
             v, s = float(sol.x[i]), float(np.sqrt(max(cov[i, i], 0.0)))
+            s = float(np.hypot(s, ONSET_LAW_FLOOR * v))
             if not np.isfinite(s) or s > self.max_rel_std * v:
                 self.reasons_[n] = (f"relative std {s / v:.2g} > {self.max_rel_std:g}: onsets too "
                                     "wide (torque jumps); run a breakaway test")  # fmt: skip

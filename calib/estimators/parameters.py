@@ -28,8 +28,9 @@ BOUNDS: dict[str, tuple[float, float]] = {
 #: 50 seeds of the quantized calibration set, rounded up; benchmarks/RESULTS.md,
 #: "Estimators"): the worm inertias -0.1 %. mu_d and the dampings have none left
 #: over: the timing check covers them. epsilon: the breakaway run-up fit's rms error
-#: over 12 seeds of the simulated breakaway test (calib/estimators/runup.py), 7 %. The
-#: other Stribeck and link terms keep coarse floors for when they are identified.
+#: over 12 seeds of the simulated breakaway test (calib/estimators/runup.py) beyond its
+#: statistical std, sqrt(7.1^2 - 4^2) = 6 %. The other Stribeck and link terms keep
+#: coarse floors for when they are identified.
 #: Added in quadrature to the std, so that a bias the noise model cannot see is not
 #: reported as a significant change.
 METHOD_BIAS: dict[str, float] = {
@@ -37,7 +38,7 @@ METHOD_BIAS: dict[str, float] = {
     "mu_s_beta": 0.05,
     "mu_d_alpha": 0.0,
     "mu_d_beta": 0.0,
-    "epsilon": 0.07,
+    "epsilon": 0.06,
     "J_theta": 0.10,
     "J_alpha": 0.001,
     "J_beta": 0.001,

@@ -9,17 +9,17 @@ window straddles the stick, and closed-loop slow motion stick-slips
 current loop) is driven open loop by the logged motor torques from the rest
 before it, and its worm angles are compared with the encoders.
 
-Encoders are compared at their count crossings, which are exact: the k-th crossing
-of a channel lies ``o + (k - 1) q`` past the rest angle (``q`` its count at the
-link, ``o`` in ``(0, q]`` unknown), and the log sees it within one sample (std
-``T / sqrt(12)``). Free: ``epsilon`` (as its log), ``mu_s`` per worm (the
-breakaway estimate enters as a prior: the onsets' timing refines it), per event a
+Encoders are compared at their count crossings, which are exact: the crossing of
+the m-th boundary of a channel lies ``o + (m - 1) q`` past the rest angle (``q``
+its count at the link, ``o`` in ``(0, q]`` unknown), and the log sees it within one
+sample (std ``T / sqrt(12)``). Free: ``epsilon`` (as its log), ``mu_s`` per worm
+(the crossing-fit breakaway estimate is the start, with a weak prior), per event a
 leader torque offset (the 12-bit channels' rounding of a constant follower torque
 moves each threshold by ~1e-3 N m, i.e. the onset by ~20 ms on a 0.05 N m/s ramp)
 and per channel ``o``. The other plant parameters are the least-squares estimate.
 The std is the Jacobian's with the residual variance (never below the crossing
-noise), plus the method's floor ``METHOD_BIAS["epsilon"]`` (rms error 7 % over
-12 seeds of the simulated test, mean -4 %). tests/test_runup.py.
+noise), plus floors measured over 12 seeds of the simulated test: ``MU_S_FLOOR``
+and ``METHOD_BIAS["epsilon"]``. tests/test_runup.py.
 """
 
 from __future__ import annotations
@@ -42,6 +42,13 @@ from calib.sim.simulate import simulate
 
 #: N m: the largest per-event leader torque offset (a few ADC counts times the gain)
 MAX_OFFSET = 0.01
+#: relative std of the weak prior on mu_s around the starting value (the breakaway
+#: estimate, 2 to 4 % off): it only keeps the fit in range
+PRIOR_REL = 0.10
+#: relative std floor of the run-up mu_s: rms error 0.14 % (largest 0.28 %) over 12
+#: seeds of the simulated test, against a statistical std of 0.05 %
+MU_S_FLOOR = 0.002
+NAMES = ("mu_s_alpha", "mu_s_beta", "epsilon")
 
 
 @dataclass
@@ -51,8 +58,9 @@ class _Event:
     tau_u: float  # mean user torque over the window (hands off: ~0)
     duration: float  # s
     period: float  # s
-    #: per channel: crossing times from the window's start (s) and the channel's name
-    crossings: list[tuple[NDArray[np.float64], str]]
+    #: per channel: crossing times from the window's start (s), the count index of each
+    #: (1 = the first boundary past the rest angle) and the channel's name
+    crossings: list[tuple[NDArray[np.float64], NDArray[np.int64], str]]
 
 
 def _channels(run: Run, plant: PlantParams) -> list[tuple[str, float]]:
@@ -86,11 +94,15 @@ def _events(runs: Sequence[Run], plant: PlantParams, pre_s: float,
                 if k.size < 3 or np.any(np.diff(x[k]) <= 0):
                     crossings = []
                     break  # not a clean run-up in one direction
+                # the count index after each change: a fast run-up can cross two
+                # boundaries within one sample, so count them, do not number changes
+                m = np.rint(x[k] / _count(run, plant)).astype(np.int64)
+                m -= m[0] - 1
                 tc = tw[k] - 0.5 * run.period  # the crossing lies within the last period
                 # two channels at the same offset cross together: one carries it all
-                if any(prev.size == tc.size and np.allclose(prev, tc) for prev, _ in crossings):
+                if any(prev.size == tc.size and np.allclose(prev, tc) for prev, _, _ in crossings):
                     continue
-                crossings.append((tc, c))
+                crossings.append((tc, m, c))
             if not crossings:
                 continue
             tm = np.stack([w["tau_m_alpha"].to_numpy(), w["tau_m_beta"].to_numpy()], axis=1)
@@ -101,7 +113,7 @@ def _events(runs: Sequence[Run], plant: PlantParams, pre_s: float,
 
 @dataclass
 class RunupEstimator:
-    """``fit(runs, plant, mu_s, mu_s_std)``: ``epsilon`` from breakaway run-ups.
+    """``fit(runs, plant)``: ``mu_s`` per worm and ``epsilon`` from breakaway run-ups.
 
     Args:
         pre_s: rest simulated before each onset, s (the breakaway test rests 1 s).
@@ -121,42 +133,54 @@ class RunupEstimator:
     reasons_: dict[str, str] = field(init=False, default_factory=dict)
     diagnostics_: dict[str, Any] = field(init=False, default_factory=dict)
 
-    def fit(self, runs: Sequence[Run], plant: PlantParams, mu_s: tuple[float, float],
-            mu_s_std: tuple[float, float]) -> RunupEstimator:  # fmt: skip
-        """``plant``: the current estimate (its epsilon is the start); ``mu_s``: the
-        breakaway estimate (alpha, beta) and its std, used as a prior."""
-        self.params_ = {"epsilon": float(plant.epsilon)}
-        self.std_ = {"epsilon": float("nan")}
-        self.identified_ = {"epsilon": False}
+    def fit(self, runs: Sequence[Run], plant: PlantParams) -> RunupEstimator:
+        """``plant``: the current estimate; its ``mu_s`` (the breakaway estimate) and
+        ``epsilon`` are the starting point, the rest is held."""
+        self.params_ = {n: float(getattr(plant, n)) for n in NAMES}
+        self.std_ = dict.fromkeys(NAMES, float("nan"))
+        self.identified_ = dict.fromkeys(NAMES, False)
         events = _events(runs, plant, self.pre_s, self.post_s)
         dirs = {e.onset.direction for e in events}
         self.diagnostics_ = {"events": len(events)}
         if dirs != {-1, 1}:
-            self.reasons_ = {"epsilon": f"{len(events)} clean run-ups, not in both "
-                             "directions: needs a breakaway test (README)"}  # fmt: skip
+            why = f"{len(events)} clean run-ups, not in both directions: needs a breakaway test"
+            self.reasons_ = dict.fromkeys(NAMES, why)
             return self
+        mu_s = np.array([plant.mu_s_alpha, plant.mu_s_beta])
+        mu_s_std = PRIOR_REL * mu_s
         q = min(_count(run, plant) for run in runs if _channels(run, plant))
-        sol, cov, s2 = self._solve(events, plant, np.asarray(mu_s), np.asarray(mu_s_std), q)
-        eps = float(np.exp(sol.x[0]))
-        rel = float(np.sqrt(cov[0, 0]))  # std of log(epsilon) = relative std
-        std = eps * float(np.hypot(rel, METHOD_BIAS["epsilon"]))
-        lo, hi = BOUNDS["epsilon"]
+        sol, cov, s2 = self._solve(events, plant, mu_s, mu_s_std, q)
         n = len(events)
+        # statistical std (epsilon is fitted as its log: relative std) and floors
+        stat = {
+            "epsilon": float(np.exp(sol.x[0]) * np.sqrt(cov[0, 0])),
+            "mu_s_alpha": float(np.sqrt(cov[1, 1])),
+            "mu_s_beta": float(np.sqrt(cov[2, 2])),
+        }
+        value = {
+            "epsilon": float(np.exp(sol.x[0])),
+            "mu_s_alpha": float(sol.x[1]),
+            "mu_s_beta": float(sol.x[2]),
+        }
+        floor = {"epsilon": METHOD_BIAS["epsilon"], "mu_s_alpha": MU_S_FLOOR,
+                 "mu_s_beta": MU_S_FLOOR}  # fmt: skip
         self.diagnostics_.update({
             "residual_var": s2, "nfev": int(sol.nfev), "status": int(sol.status),
-            "statistical_rel_std": rel,
-            "mu_s": [float(v) for v in sol.x[1:3]],
-            "mu_s_std": [float(np.sqrt(cov[k, k])) for k in (1, 2)],
+            "statistical_std": stat,
             "torque_offsets_Nm": [float(v) for v in sol.x[3 : 3 + n]],
-            "crossings": int(sum(c.size for e in events for c, _ in e.crossings)),
+            "crossings": int(sum(c.size for e in events for c, _, _ in e.crossings)),
         })  # fmt: skip
-        if not lo * 1.01 < eps < hi * 0.99:
-            self.reasons_ = {"epsilon": f"ran onto its bound {BOUNDS['epsilon']}"}
-        elif std > self.max_rel_std * eps:
-            self.reasons_ = {"epsilon": f"relative std {std / eps:.2g} > {self.max_rel_std:g}"}
-        else:
-            self.params_["epsilon"], self.std_["epsilon"] = eps, std
-            self.identified_["epsilon"], self.reasons_ = True, {}
+        self.reasons_ = {}
+        for name in NAMES:
+            v = value[name]
+            std = float(np.hypot(stat[name], floor[name] * v))
+            lo, hi = BOUNDS[name]
+            if not lo * 1.01 < v < hi * 0.99:
+                self.reasons_[name] = f"ran onto its bound {BOUNDS[name]}"
+            elif std > self.max_rel_std * v:
+                self.reasons_[name] = f"relative std {std / v:.2g} > {self.max_rel_std:g}"
+            else:
+                self.params_[name], self.std_[name], self.identified_[name] = v, std, True
         return self
 
     def _solve(self, events: list[_Event], plant: PlantParams, mu_s: NDArray,
@@ -191,9 +215,9 @@ class RunupEstimator:
             k = 3 + n
             for i, e in enumerate(events):
                 t, travel = run_up(p, i, float(x[3 + i]))
-                for tc, c in e.crossings:
+                for tc, m, c in e.crossings:
                     d = travel[0 if c == "phi_alpha" else 1]
-                    levels = x[k] + q * np.arange(tc.size)
+                    levels = x[k] + q * (m - 1)
                     out.append((tc - np.interp(levels, d, t)) / (e.period / np.sqrt(12.0)))
                     k += 1
             return np.concatenate(out)

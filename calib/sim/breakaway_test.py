@@ -24,8 +24,15 @@ from calib.sim.simulate import simulate
 def breakaway_runs(plant: PlantParams, cycles: int = 3, follower: float = 0.15,
                    ramp: float = 0.05, rest_s: float = 1.0, after_s: float = 0.3,
                    rate_hz: float = 600.0, seed: int = 0) -> list[Run]:  # fmt: skip
-    """One run per event, ``cycles`` in each direction (seeded sensor noise)."""
+    """One run per event, ``cycles`` in each direction (seeded sensor noise).
+
+    Each event rests at a random angle within one worm-encoder count (seeded), as a
+    rig's joint does: where the rest sits within its count shapes the first crossings.
+    """
     runs = []
+    cfg0 = SimConfig()
+    rng = np.random.default_rng(seed)
+    rests = rng.uniform(0.0, cfg0.res_worm / plant.N, size=2 * cycles)
     for c in range(cycles):
         for direction in (-1, 1):
             if direction < 0:
@@ -38,8 +45,9 @@ def breakaway_runs(plant: PlantParams, cycles: int = 3, follower: float = 0.15,
                                      np.full(int(after_s * rate_hz), peak)]  # fmt: skip
             fol = np.full(lead.size, direction * follower)
             tm = np.stack([lead, fol], 1) if direction < 0 else np.stack([fol, lead], 1)
+            cfg = SimConfig(theta0=float(rests[2 * c + (direction > 0)]))
             res = simulate(plant, ParameterFile(), constant(0.0), tm.shape[0] / rate_hz,
-                           SimConfig(), seed=seed + 2 * c + (direction > 0),
+                           cfg, seed=seed + 2 * c + (direction > 0),
                            open_loop_torques=tm, metadata={"test": "breakaway"})  # fmt: skip
             runs.append(res.run)
     return runs
