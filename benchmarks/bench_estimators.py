@@ -10,12 +10,13 @@ real-time factor on the same log (target 100x or better), at its 100 Hz filter
 rate and, as the accuracy check of that decimation, at the full 600 Hz. The
 1-minute load average is recorded around the timings (a shared 2-core machine).
 
-Honesty: the same 60 s experiment (worn joint, excitation, rig sensors) with
-``--seeds`` sensor-noise seeds; per parameter the empirical spread of the
+Honesty: the same calibration set (a 60 s excitation log of the worn joint and a
+breakaway test, rig sensors) with ``--seeds`` sensor-noise seeds, estimated as
+``calibrate`` does (``api.estimate``); per parameter the empirical spread of the
 estimates against the mean reported std (should be within 0.7 to 1.5), also
-against its statistical part alone (without the systematic floors the
-estimator adds), the mean error against the truth (bias) and the fraction of
-seeds within 3 reported std.
+against its statistical part alone (without the systematic parts the estimators
+add), the mean error against the truth (bias) and the fraction of seeds within 3
+reported std.
 
 Efficiency: per seed the Cramer-Rao bound of the least-squares parameters, from
 the Fisher information of the noise-weighted eq (7) residuals at the true
@@ -384,12 +385,9 @@ def one_seed(seed: int) -> dict[str, Any]:
         n: float(np.sqrt(max(out["std"][n] ** 2 - sum(f.get(n, 0.0) ** 2 for f in floors), 0.0)))
         for n in free
     }
-    if out["identified"]["epsilon"] and "epsilon" not in free:  # the run-up fit's own part
-        runup = out["diagnostics"]["runup"]
-        stat["epsilon"] = runup["statistical_rel_std"] * out["params"]["epsilon"]
-    for n in ("mu_s_alpha", "mu_s_beta"):  # the breakaway estimate carries no floor
+    for n in ("mu_s_alpha", "mu_s_beta", "epsilon"):  # the run-up fit's statistical part
         if out["identified"][n] and n not in free:
-            stat[n] = out["std"][n]
+            stat[n] = out["diagnostics"]["runup"]["statistical_std"][n]
     return {
         "seed": seed,
         "params": dict(out["params"]),
@@ -528,7 +526,8 @@ def main() -> None:
         "`calib.sim.breakaway_test`), the set the README asks for, with "
         f"{args.seeds} sensor-noise seeds ({NOISE_SEED0} to "
         f"{NOISE_SEED0 + args.seeds - 1}; breakaway runs {BREAKAWAY_SEED0} + 10 seed ...), "
-        "least squares as shipped, prior Table 1; "
+        "estimated as `calibrate` does (`calib.estimators.api.estimate`: least squares, "
+        "the breakaway onsets, the run-up fit for mu_s and epsilon), prior Table 1; "
         f"{info['wall']:.0f} s wall with {args.processes} processes. Ratio = empirical std "
         "over the seeds / mean reported std: "
         f"{_band(info['ratios'])}. The reported std carries systematic parts (the "

@@ -27,9 +27,8 @@ BOUNDS: dict[str, tuple[float, float]] = {
 #: where the estimator's checks (quantization, timing) do not see it (mean error over
 #: 50 seeds of the quantized calibration set, rounded up; benchmarks/RESULTS.md,
 #: "Estimators"): the worm inertias -0.1 %. mu_d and the dampings have none left
-#: over: the timing check covers them. epsilon: the breakaway run-up fit's rms error
-#: over 12 seeds of the simulated breakaway test (calib/estimators/runup.py) beyond its
-#: statistical std, sqrt(7.1^2 - 4^2) = 6 %. The other Stribeck and link terms keep
+#: over: the timing check covers them. epsilon from the breakaway run-ups
+#: (calib/estimators/runup.py): +3.7 %, so 4 %. The other Stribeck and link terms keep
 #: coarse floors for when they are identified.
 #: Added in quadrature to the std, so that a bias the noise model cannot see is not
 #: reported as a significant change.
@@ -38,7 +37,7 @@ METHOD_BIAS: dict[str, float] = {
     "mu_s_beta": 0.05,
     "mu_d_alpha": 0.0,
     "mu_d_beta": 0.0,
-    "epsilon": 0.06,
+    "epsilon": 0.04,
     "J_theta": 0.10,
     "J_alpha": 0.001,
     "J_beta": 0.001,

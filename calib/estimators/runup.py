@@ -45,9 +45,10 @@ MAX_OFFSET = 0.01
 #: relative std of the weak prior on mu_s around the starting value (the breakaway
 #: estimate, 2 to 4 % off): it only keeps the fit in range
 PRIOR_REL = 0.10
-#: relative std floor of the run-up mu_s: rms error 0.14 % (largest 0.28 %) over 12
-#: seeds of the simulated test, against a statistical std of 0.05 %
-MU_S_FLOOR = 0.002
+#: relative std floor of the run-up mu_s: its mean error over 50 seeds of the simulated
+#: calibration set (+0.08 / +0.07 %, benchmarks/RESULTS.md), rounded up; the
+#: statistical std (0.06 %) alone is 1.8x below the spread
+MU_S_FLOOR = 0.001
 NAMES = ("mu_s_alpha", "mu_s_beta", "epsilon")
 
 
