@@ -115,3 +115,20 @@ def test_estimate_uses_the_run_ups_when_ls_cannot(runs):
     run_up = out["diagnostics"]["runup"]["params"]
     assert out["params"]["mu_s_alpha"] == pytest.approx(run_up["mu_s_alpha"])
     assert ls["samples_used"] > 0
+
+
+def test_run_ups_need_a_motion_log_for_the_rest_of_the_plant(runs):
+    """Alone, the breakaway test leaves mu_d, J and C loose; the run-up fit holds them."""
+    out = estimate(runs, PlantParams())
+    assert out["diagnostics"]["runup"] == {
+        "fitted": False,
+        "why": out["diagnostics"]["runup"]["why"],
+    }
+    assert "motion log" in out["diagnostics"]["runup"]["why"]
+    assert not out["identified"]["epsilon"]
+    assert "motion log" in out["reasons"]["epsilon"]
+    # mu_s still comes from the onsets, with the onset law's 4 % floor in its std
+    for name in ("mu_s_alpha", "mu_s_beta"):
+        assert out["identified"][name]
+        assert abs(out["params"][name] - getattr(WORN, name)) < 3 * out["std"][name]
+        assert out["std"][name] >= 0.04 * out["params"][name]

@@ -11,7 +11,7 @@ from calib.estimators.breakaway import BreakawayEstimator
 from calib.estimators.ekf import TRACKED, DriftEKF
 from calib.estimators.least_squares import LeastSquaresEstimator
 from calib.estimators.parameters import ESTIMATED
-from calib.estimators.runup import RunupEstimator
+from calib.estimators.runup import CONTEXT_REL, RunupEstimator
 from calib.io.run import Run
 from calib.model.params import PlantParams
 
@@ -101,7 +101,19 @@ def _with_breakaway(out: dict[str, Any], runs: Sequence[Run], prior: PlantParams
     if not any(b.identified_.values()):
         return
     found = {n: (b.params_[n], b.std_[n]) for n in b.identified_ if b.identified_[n]}
-    if all(b.identified_.values()):
+    # the run-up fit holds mu_d, J and C at the least-squares values: only if they are tight
+    loose = [n for n, rel in CONTEXT_REL.items()
+             if not (out["identified"][n] and out["std"][n] is not None
+                     and out["std"][n] <= rel * abs(out["params"][n]))]  # fmt: skip
+    if all(b.identified_.values()) and loose:
+        why = (
+            f"breakaway run-ups not fitted: they need {', '.join(loose)} pinned down by a "
+            "motion log (give the breakaway test together with one)"
+        )
+        out["diagnostics"]["runup"] = {"fitted": False, "why": why}
+        if not out["identified"]["epsilon"]:
+            out["reasons"]["epsilon"] += f"; {why}"
+    elif all(b.identified_.values()):
         start = {n: v for n, v in out["params"].items() if n in ESTIMATED}
         start.update({n: v for n, (v, _) in found.items()})
         r = RunupEstimator().fit(runs, prior.with_values(**start))

@@ -40,8 +40,8 @@ NAMES = ("mu_s_alpha", "mu_s_beta")
 #: relative std floor of this estimate: the onset law (polynomial motion from rest) is
 #: wrong for the Stribeck run-up, which grows from rest exponentially, so the fitted
 #: onset comes late when the rest sits inside a count: mu_s +2.0 to +4.2 % (mean
-#: +2.9 / +2.2 %) over 12 seeds of the simulated test. The run-up fit
-#: (calib/estimators/runup.py) refines it to 0.3 %.
+#: +2.9 / +2.2 %) over 12 seeds of the simulated test; the run-up fit
+#: (calib/estimators/runup.py) refines it to ~0.1 %.
 ONSET_LAW_FLOOR = 0.04
 #: N m/s: a leader torque changing faster than this at onset is not a slow ramp
 MAX_RATE = 0.5

@@ -18,7 +18,7 @@ leader torque offset (the 12-bit channels' rounding of a constant follower torqu
 moves each threshold by ~1e-3 N m, i.e. the onset by ~20 ms on a 0.05 N m/s ramp)
 and per channel ``o``. The other plant parameters are the least-squares estimate.
 The std is the Jacobian's with the residual variance (never below the crossing
-noise), plus floors measured over 12 seeds of the simulated test: ``MU_S_FLOOR``
+noise), plus floors measured over 50 seeds of the calibration set: ``MU_S_FLOOR``
 and ``METHOD_BIAS["epsilon"]``. tests/test_runup.py.
 """
 
@@ -46,10 +46,24 @@ MAX_OFFSET = 0.01
 #: estimate, 2 to 4 % off): it only keeps the fit in range
 PRIOR_REL = 0.10
 #: relative std floor of the run-up mu_s: its mean error over 50 seeds of the simulated
-#: calibration set (+0.08 / +0.07 %, benchmarks/RESULTS.md), rounded up; the
-#: statistical std (0.06 %) alone is 1.8x below the spread
+#: calibration set (+0.10 / +0.08 %, benchmarks/RESULTS.md), rounded up; the
+#: statistical std (0.05 %) alone is 1.7x below the spread
 MU_S_FLOOR = 0.001
+#: the held (least-squares) parameters the run-up depends on, and the relative std
+#: each must have for the fit to condition on it: a 1 % error of mu_d_alpha moves
+#: epsilon 4 % and mu_s 1 %, 9 % of C_alpha moves epsilon 6.5 %, 3 % of J_alpha mu_s 0.9 %
+CONTEXT_REL = {
+    "mu_d_alpha": 0.002,
+    "mu_d_beta": 0.002,
+    "J_alpha": 0.01,
+    "J_beta": 0.01,
+    "C_alpha": 0.05,
+    "C_beta": 0.05,
+}
 NAMES = ("mu_s_alpha", "mu_s_beta", "epsilon")
+#: the logged motor torque is the current measured over each period (DATA.md): what
+#: acted, so it is applied as is, not through the current loop a second time
+RUNUP_SIM = SimConfig(quantize=False, t_current=1e-9)
 
 
 @dataclass
@@ -197,7 +211,7 @@ class RunupEstimator:
                 tm = e.torques.copy()
                 tm[:, 0 if e.onset.direction < 0 else 1] += e.onset.direction * offset
                 res = simulate(p, ParameterFile(), constant(e.tau_u), e.duration,
-                               SimConfig(quantize=False), seed=0, open_loop_torques=tm)  # fmt: skip
+                               RUNUP_SIM, seed=0, open_loop_torques=tm)  # fmt: skip
                 tr = res.truth
                 cache[key] = [tr["t"].to_numpy() - tr["t"].to_numpy()[0]] + [
                     np.maximum.accumulate(
