@@ -434,3 +434,28 @@ def test_bad_configuration_exits_2(tmp_path):
                               str(tmp_path / "missing.yaml"), "--quiet"])  # fmt: skip
     assert res.exit_code == EXIT_BAD_CONFIG
     assert "missing.yaml: file: not found" in res.output
+
+
+# ------------------------------------------------------------------ a breakaway test
+def test_a_breakaway_test_in_the_folder_moves_mu_s_and_epsilon(tmp_path):
+    """The technician drops the breakaway test beside a day's motion log: the batch
+    estimate takes mu_s and epsilon from its run-ups, and the test log (no controller,
+    no theta_d) does not count as degraded tracking."""
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    for name in ("worn-excite.mcap", "worn-breakaway.mcap"):
+        shutil.copyfile(DATASETS / "logs" / name, logs / name)
+    params = tmp_path / "joint.yaml"
+    shutil.copyfile(DATASETS / "params" / "paper-table1.yaml", params)
+    r = recalibrate(logs, params, tmp_path / "history.sqlite", draws=DRAWS)
+    assert (r.exit_code, r.decision) == (EXIT_OK, "updated"), r.reason
+    # the worn log's own tracking error is one link count (3e-4 rad), below 1.5e-3: the
+    # update is for the parameters alone (a test log with theta_d = 0 read 0.17 rad)
+    assert "tracking error" not in r.reason
+    new = load_params(params).plant
+    truth = load_params(DATASETS / "params" / "worn-truth.yaml").plant
+    updated = set(r.calibration.updated)
+    for name, tol in (("mu_s_alpha", 0.05), ("mu_s_beta", 0.05), ("epsilon", 0.30),
+                      ("C_alpha", 0.10), ("C_beta", 0.10)):  # fmt: skip
+        assert name in updated, name  # identified, not derived from mu_d
+        assert getattr(new, name) == pytest.approx(getattr(truth, name), rel=tol), name

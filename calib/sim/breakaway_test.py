@@ -49,6 +49,9 @@ def breakaway_runs(plant: PlantParams, cycles: int = 3, follower: float = 0.15,
             res = simulate(plant, ParameterFile(), constant(0.0), tm.shape[0] / rate_hz,
                            cfg, seed=seed + 2 * c + (direction > 0),
                            open_loop_torques=tm, metadata={"test": "breakaway"})  # fmt: skip
+            # no controller runs the test: its log has no position demand (DATA.md:
+            # theta_d is the controller's), so nothing reads a tracking error from it
+            res.run.data = res.run.data.drop(columns=["theta_d"])
             runs.append(res.run)
     return runs
 
