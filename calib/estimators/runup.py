@@ -94,6 +94,7 @@ def _events(runs: Sequence[Run], plant: PlantParams, pre_s: float,
         chans = _channels(run, plant)
         if not chans:
             continue
+        count = _count(run, plant)
         for o in onsets(run, plant):
             k0 = int(np.searchsorted(t, o.t0 - pre_s))
             k1 = int(np.searchsorted(t, o.t0 + post_s))
@@ -111,7 +112,7 @@ def _events(runs: Sequence[Run], plant: PlantParams, pre_s: float,
                     break  # not a clean run-up in one direction
                 # the count index after each change: a fast run-up can cross two
                 # boundaries within one sample, so count them, do not number changes
-                m = np.rint(x[k] / _count(run, plant)).astype(np.int64)
+                m = np.rint(x[k] / count).astype(np.int64)
                 m -= m[0] - 1
                 tc = tw[k] - 0.5 * run.period  # the crossing lies within the last period
                 # two channels at the same offset cross together: one carries it all
