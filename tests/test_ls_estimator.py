@@ -11,10 +11,13 @@ breakaway test) meets the damping tolerance with quantized sensors.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from calib.estimators.least_squares import LeastSquaresEstimator, hac_covariance
+from calib.estimators.parameters import ESTIMATED
 from calib.model.params import ParameterFile, PlantParams
 from calib.sim.breakaway_test import breakaway_runs
 from calib.sim.config import SimConfig
@@ -90,6 +93,14 @@ def quantized():
     return est
 
 
+@pytest.fixture(scope="module")
+def loose(quantized):
+    """The same log with the dampings kept at any std up to 25 %: the checks' refits."""
+    est = LeastSquaresEstimator(max_rel_std_of={}).fit([quantized.run_], PlantParams())
+    est.run_ = quantized.run_
+    return est
+
+
 def test_quantized_sensors_friction_and_inertia(quantized):
     p, sd = quantized.params_, quantized.std_
     for name in ("mu_d_alpha", "mu_d_beta", "J_alpha", "J_beta"):
@@ -106,13 +117,13 @@ def test_quantized_sensors_friction_and_inertia(quantized):
     for name, ok in quantized.identified_.items():
         if ok:
             assert abs(p[name] - getattr(WORN, name)) < 3 * sd[name], name
-    # the dampings from closed-loop motion alone: biased low (speed follows the load,
-    # so they rest on transients), and the timing check says the data leave them loose
+    # the dampings from closed-loop motion alone rest on transients (speed follows the
+    # load): half a period of timing moves them by 7 to 15 %, so their std is over the
+    # 5 % an identified damping needs (parameters.MAX_REL_STD), and they stay put
     for name in ("C_alpha", "C_beta"):
-        assert quantized.identified_[name]
-        assert -0.30 < p[name] / getattr(WORN, name) - 1 < 0.05, name
-        # half a period of timing moves them by several % (measured 7 to 15 %)
-        assert quantized.diagnostics_["timing"]["systematic_std"][name] > 0.03 * p[name]
+        assert not quantized.identified_[name]
+        assert "relative std" in quantized.reasons_[name]
+        assert p[name] == getattr(PlantParams(), name)
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +134,7 @@ def calibration_set():
     return LeastSquaresEstimator().fit(runs, PlantParams())
 
 
-def test_calibration_set_meets_the_damping_tolerance(calibration_set, quantized):
+def test_calibration_set_meets_the_damping_tolerance(calibration_set, loose):
     """Open-loop breakaway motion decouples speed from load: dampings within 10 %."""
     est = calibration_set
     for name in ("mu_d_alpha", "mu_d_beta", "J_alpha", "J_beta", "C_alpha", "C_beta"):
@@ -134,20 +145,25 @@ def test_calibration_set_meets_the_damping_tolerance(calibration_set, quantized)
     for name in ("C_alpha", "C_beta"):
         # and the data now pin them: the timing sensitivity drops by more than 5x
         # (measured 0.3 to 0.5 % against 7 to 15 % of the value)
-        loose = quantized.diagnostics_["timing"]["systematic_std"][name]
-        assert est.diagnostics_["timing"]["systematic_std"][name] < loose / 5, name
+        wide = loose.diagnostics_["timing"]["systematic_std"][name]
+        assert est.diagnostics_["timing"]["systematic_std"][name] < wide / 5, name
         assert est.std_[name] < 0.05 * est.params_[name], name
 
 
-def test_quantization_check_adds_a_systematic_std(quantized):
+def test_quantization_check_adds_a_systematic_std(loose):
+    quantized = loose
     q = quantized.diagnostics_["quantization"]
     assert q["applied"]
-    plain = LeastSquaresEstimator(quantization_check=False, timing_check=False).fit(
-        [quantized.run_], PlantParams()
-    )
-    for name in ("C_alpha", "C_beta", "mu_d_alpha"):
-        shift = q["shift_at_twice_the_count"][name]
-        assert shift is not None and shift != 0.0, name
+    plain = LeastSquaresEstimator(
+        quantization_check=False, timing_check=False, max_rel_std_of={}
+    ).fit([quantized.run_], PlantParams())
+    # a parameter the coarser fit loses rests on resolution (shift None); the others
+    # carry the systematic part
+    shifts = q["shift_at_twice_the_count"]
+    assert shifts["mu_d_alpha"] is not None and shifts["C_alpha"] is not None
+    for name in [n for n in ("C_alpha", "C_beta", "mu_d_alpha") if shifts[n] is not None]:
+        shift = shifts[name]
+        assert shift != 0.0, name
         # only the part of the shift the coarser fit's extra noise cannot explain, halved
         assert 0.0 <= q["systematic_std"][name] <= 0.5 * abs(shift)
         # a check, not a correction: the estimate is the plain fit's
@@ -159,12 +175,13 @@ def test_quantization_check_adds_a_systematic_std(quantized):
     assert abs(cov["C_alpha"] / quantized.std_["C_alpha"] - 1) < 1e-9
 
 
-def test_timing_check_adds_the_whole_shift(quantized):
+def test_timing_check_adds_the_whole_shift(loose):
+    quantized = loose
     t = quantized.diagnostics_["timing"]
     assert t["shift_samples"] == 0.5
     shifted = LeastSquaresEstimator(
-        quantization_check=False, timing_check=False, stribeck_check=False,
-        cross_validate=False, method_bias=False, timing_shift=0.5,
+        quantization_check=False, timing_check=False,
+        cross_validate=False, method_bias=False, timing_shift=0.5, max_rel_std_of={},
         frozen=tuple(n for n, ok in quantized.identified_.items() if not ok),
     ).fit([quantized.run_], PlantParams())  # fmt: skip
     for name in ("C_alpha", "C_beta"):
@@ -180,9 +197,10 @@ def test_ideal_log_has_nothing_to_coarsen(fitted):
 
 
 def test_stribeck_from_stick_slip_is_not_trusted():
-    """Slow closed-loop motion stick-slips: a Stribeck curve that rests on those samples
-    must not come back as identified (here eq 21 + the excitation identify mu_s 30-50 %
-    high unless the stability check drops it)."""
+    """The shipped logs were made with the link encoder in the position loop: their slow
+    motion stick-slips. Those windows are dropped, so the Stribeck curve is not
+    identified from them, and the reason says why (before the per-window check, eq 21
+    + the excitation gave mu_s 30-50 % high)."""
     from calib.io import read_run
     from calib.model.params import load_params
     from tests.conftest import DATASETS
@@ -192,18 +210,75 @@ def test_stribeck_from_stick_slip_is_not_trusted():
     prior = load_params(DATASETS / "params" / "paper-table1.yaml").plant
     truth = load_params(DATASETS / "params" / "worn-truth.yaml").plant
     ls = LeastSquaresEstimator(quantization_check=False, cross_validate=False).fit(runs, prior)
-    assert ls.diagnostics_["stribeck_check"]["passed"] is False
+    assert max(ls.diagnostics_["stick_slip"]["slow_fraction_dropped"]) > 0.3
     for name in ("mu_s_alpha", "mu_s_beta", "epsilon"):
         assert not ls.identified_[name]
         assert "stick-slip" in ls.reasons_[name]
-    # with the Stribeck curve left out the rest holds: mu_d to 2 %, dampings to 10 %
-    for name, tol in (("mu_d_alpha", 0.02), ("mu_d_beta", 0.02), ("C_alpha", 0.10),
-                      ("C_beta", 0.10)):  # fmt: skip
-        assert abs(ls.params_[name] / getattr(truth, name) - 1) < tol, name
+    # with the Stribeck curve left out the rest holds: mu_d to 2 %; an identified
+    # damping within 3 of its std (which carries the stale Stribeck curve's prior std)
+    for name in ("mu_d_alpha", "mu_d_beta"):
+        assert abs(ls.params_[name] / getattr(truth, name) - 1) < 0.02, name
+    for name in ("C_alpha", "C_beta"):
+        if ls.identified_[name]:
+            assert abs(ls.params_[name] - getattr(truth, name)) < 3 * ls.std_[name], name
 
 
-def test_stribeck_check_keeps_a_curve_the_data_determine(fitted):
-    assert fitted.diagnostics_["stribeck_check"]["passed"] is True
+def test_steady_slow_sliding_identifies_the_stribeck_curve():
+    """Issue 13, deliverable 1: a closed-loop log of ordinary use with >= 20 % of its
+    sliding below 0.006 rad/s, sliding steadily (worm encoders in the position loop),
+    under a controller that runs the stale Table 1 file: mu_s within 3 %, epsilon
+    within 15 %, both identified and within 3 reported std."""
+    from calib.model.params import load_params
+    from calib.sim.mismatch import Mismatch, operation_log
+    from tests.conftest import DATASETS
+
+    table1 = load_params(DATASETS / "params" / "paper-table1.yaml")
+    case = Mismatch()
+    res = operation_log(case, table1, seed=2)
+    v = np.abs(res.truth["theta_dot_true"].to_numpy())
+    moving = v > 1e-4
+    assert np.mean(v[moving] < 0.006) >= 0.20
+    truth = case.truth(table1.plant)
+    ls = LeastSquaresEstimator().fit([res.run], table1.plant)
+    for name, tol in (("mu_s_alpha", 0.03), ("mu_s_beta", 0.03), ("epsilon", 0.15),
+                      ("mu_d_alpha", 0.005), ("mu_d_beta", 0.005)):  # fmt: skip
+        assert ls.identified_[name], ls.reasons_.get(name)
+        err = ls.params_[name] - getattr(truth, name)
+        assert abs(err) < tol * getattr(truth, name), (name, err)
+        assert abs(err) < 3 * ls.std_[name], (name, err, ls.std_[name])
+
+
+def test_consider_covariance_names_the_frozen_parameter():
+    """Deliverable 3: a parameter fitted beside frozen ones carries their prior std
+    (P = P_stat + S P_c S^T), and the diagnostics say which frozen one dominates."""
+    from calib.model.params import load_params
+    from calib.sim.mismatch import Mismatch, operation_log
+    from tests.conftest import DATASETS
+
+    table1 = load_params(DATASETS / "params" / "paper-table1.yaml")
+    res = operation_log(Mismatch(), table1, seed=2)
+    frozen = ("mu_s_alpha", "mu_s_beta", "epsilon")
+    est = LeastSquaresEstimator(
+        quantization_check=False,
+        timing_check=False,
+        cross_validate=False,
+        method_bias=False,
+        frozen=frozen,
+    )
+    ls = est.fit([res.run], table1.plant)  # fmt: skip
+    c = ls.diagnostics_["consider"]
+    for name in ("mu_d_alpha", "mu_d_beta"):
+        assert c[name]["std"] > c[name]["std_statistical"]
+        assert c[name]["dominant"] in (*frozen, "J_theta", "C_theta", "C_alpha", "C_beta")
+        assert ls.std_[name] == pytest.approx(c[name]["std"], rel=1e-9)
+    # a tighter prior on the frozen values shrinks the consider part
+    tight = {n: 1e-6 * abs(getattr(table1.plant, n)) for n in ESTIMATED}
+    ls2 = dataclasses.replace(est).fit([res.run], table1.plant, prior_std=tight)
+    for name in ("mu_d_alpha", "mu_d_beta"):
+        assert ls2.std_[name] < c[name]["std"]
+        assert ls2.std_[name] == pytest.approx(
+            ls2.diagnostics_["consider"][name]["std_statistical"], rel=1e-3
+        )
 
 
 def test_near_null_direction_freezes_the_smallest_contributor():
@@ -221,3 +296,30 @@ def test_near_null_direction_freezes_the_smallest_contributor():
     assert "near-null direction" in hit[2]
     # well-conditioned columns: nothing to freeze
     assert _null_direction(np.stack([a, b, c], axis=1), names[:3], names[:3]) is None
+
+
+@pytest.mark.parametrize("position_source", ["worm", "link"])
+def test_pooled_logs_stay_within_3_std(position_source):
+    """Deliverable 3's acceptance: three pooled closed-loop logs (the controller on the
+    stale Table 1 file) shrink the statistical std by sqrt(3), not the error; with the
+    frozen parameters' prior std in the covariance every identified parameter stays
+    within 3 std. Steady slow sliding (worm encoders in the position loop) and
+    stick-slip (the link encoder), where the Stribeck curve is frozen and stale."""
+    from calib.estimators.api import estimate
+    from calib.model.params import load_params
+    from calib.sim.mismatch import Mismatch, operation_log
+    from tests.conftest import DATASETS
+
+    table1 = load_params(DATASETS / "params" / "paper-table1.yaml")
+    case = Mismatch(position_source=position_source)
+    runs = [operation_log(case, table1, seed).run for seed in (4, 5, 6)]
+    truth = case.truth(table1.plant)
+    out = estimate(runs, table1.plant)
+    assert out["identified"]["mu_d_alpha"] and out["identified"]["mu_d_beta"]
+    assert out["identified"]["epsilon"] == (position_source == "worm")
+    for name, ok in out["identified"].items():
+        if ok:
+            err = out["params"][name] - getattr(truth, name)
+            assert abs(err) < 3 * out["std"][name], (name, err, out["std"][name])
+        else:
+            assert out["frozen_std"][name] > 0.0

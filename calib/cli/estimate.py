@@ -11,6 +11,7 @@ from calib.cli.inspect import EXIT_BAD_INPUT, EXIT_SOME_SKIPPED
 from calib.cli.jsonout import dumps
 from calib.cli.simulate import DEFAULT_PARAMS
 from calib.estimators.api import ESTIMATORS, estimate
+from calib.estimators.parameters import prior_std
 from calib.io.errors import LogError
 from calib.io.load import load_runs
 from calib.model.params import ParameterFileError, load_params
@@ -42,7 +43,8 @@ def estimate_command(
         typer.echo(f"error: --estimator must be one of {', '.join(ESTIMATORS)}", err=True)
         raise typer.Exit(EXIT_BAD_INPUT)
     try:
-        plant = load_params(prior, node=None).plant
+        prior_file = load_params(prior, node=None)
+        plant = prior_file.plant
         loaded = load_runs(logs, map)
     except (ParameterFileError, LogError) as exc:
         typer.echo(f"error: {exc}", err=True)
@@ -52,7 +54,8 @@ def estimate_command(
     if not loaded.runs:
         raise typer.Exit(EXIT_BAD_INPUT)
     try:
-        result = estimate(loaded.runs, plant, estimator)
+        std0 = prior_std(plant.as_dict(), prior_file.calibration.get("std"))
+        result = estimate(loaded.runs, plant, estimator, std0)
     except ValueError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(EXIT_BAD_INPUT) from None

@@ -11,6 +11,7 @@ from calib.estimators.breakaway import BreakawayEstimator
 from calib.estimators.ekf import TRACKED, DriftEKF
 from calib.estimators.least_squares import LeastSquaresEstimator
 from calib.estimators.parameters import ESTIMATED
+from calib.estimators.parameters import prior_std as default_prior_std
 from calib.estimators.runup import CONTEXT_REL, RunupEstimator
 from calib.io.run import Run
 from calib.model.params import PlantParams
@@ -22,8 +23,13 @@ def _clean(x: float) -> float | None:
     return None if x is None or not np.isfinite(x) else float(x)
 
 
-def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls") -> dict[str, Any]:
+def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls",
+             prior_std: dict[str, float] | None = None) -> dict[str, Any]:  # fmt: skip
     """Estimates keyed by DATA.md plant names: ``params``, ``std``, ``identified``, ...
+
+    ``prior_std``: the prior's std per plant key (``parameters.prior_std`` of the
+    input file); the parameters left frozen carry it into the std of the others
+    (consider covariance), and it is returned for them as ``frozen_std``.
 
     ``ls``: least squares; ``ekf``: the drift filter (friction only, see its
     reasons); ``both``: least squares, with the filter's final friction and its
@@ -32,6 +38,7 @@ def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls") -> 
     """
     if estimator not in ESTIMATORS:
         raise ValueError(f"estimator must be one of {', '.join(ESTIMATORS)}, not {estimator!r}")
+    prior_std = prior_std or default_prior_std(prior.as_dict())
     out: dict[str, Any] = {
         "params": {n: float(getattr(prior, n)) for n in ESTIMATED},
         "std": dict.fromkeys(ESTIMATED),
@@ -42,7 +49,7 @@ def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls") -> 
         "cov_names": [],
     }
     if estimator in ("ls", "both"):
-        ls = LeastSquaresEstimator().fit(runs, prior)
+        ls = LeastSquaresEstimator().fit(runs, prior, prior_std)
         out["params"] = dict(ls.params_)
         out["std"] = {n: _clean(ls.std_[n]) for n in ESTIMATED}
         out["identified"] = dict(ls.identified_)
@@ -80,6 +87,9 @@ def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls") -> 
             for n in ESTIMATED:
                 if not out["identified"][n]:
                     out["reasons"].setdefault(n, "not estimated by the EKF (use ls or both)")
+    # what the parameters left at the prior are worth: drawn by validation beside the
+    # covariance of the identified ones
+    out["frozen_std"] = {n: prior_std[n] for n in ESTIMATED if not out["identified"][n]}
     return out
 
 
@@ -116,7 +126,8 @@ def _with_breakaway(out: dict[str, Any], runs: Sequence[Run], prior: PlantParams
     elif all(b.identified_.values()):
         start = {n: v for n, v in out["params"].items() if n in ESTIMATED}
         start.update({n: v for n, (v, _) in found.items()})
-        r = RunupEstimator().fit(runs, prior.with_values(**start))
+        held = {n: out["std"][n] for n in CONTEXT_REL if out["std"][n] is not None}
+        r = RunupEstimator().fit(runs, prior.with_values(**start), held)
         out["diagnostics"]["runup"] = {"params": r.params_, "std": r.std_,
                                        "identified": r.identified_, "reasons": r.reasons_,
                                        **r.diagnostics_}  # fmt: skip

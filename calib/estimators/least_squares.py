@@ -37,8 +37,10 @@ from calib.estimators.diagnostics import (
     fit_percent,
 )
 from calib.estimators.equation import Samples, contact_ok, terms
-from calib.estimators.parameters import BOUNDS, ESTIMATED, METHOD_BIAS
+from calib.estimators.parameters import BOUNDS, ESTIMATED, MAX_REL_STD, METHOD_BIAS
+from calib.estimators.parameters import prior_std as default_prior_std
 from calib.estimators.quantization import coarsen
+from calib.estimators.sliding import WINDOW_S, stick_slip
 from calib.io.run import Run
 from calib.model.params import PlantParams
 
@@ -128,17 +130,20 @@ class LeastSquaresEstimator:
             information is ~T / (2.5 sigma_s) = 8000 samples, so 12 000 lose little).
         decimate: use every n-th sample (the filtered residuals are correlated
             over the filter's width anyway; the covariance accounts for the rest).
-        min_speed: link speed (rad/s) below which a sample is not used.
+        min_speed: link speed (rad/s) below which a sample is not used (0.001 rad/s
+            is 0.48 mm/s of worm speed, where the Stribeck excess is still 62 % of
+            ``mu_s - mu_d`` with Table 1's epsilon; slower, the encoders count too
+            seldom to judge the sliding steady).
         stop_guard_s: samples within this time of a stop are not used (the
             smoothing window would straddle the stick).
-        max_rel_std: relative std above which a parameter is not identified.
+        max_rel_std: relative std above which a parameter is not identified (a
+            parameter in ``max_rel_std_of`` uses the smaller of the two).
+        max_rel_std_of: per-parameter limits (default ``parameters.MAX_REL_STD``).
         stribeck_speed: link speed (rad/s) above which friction is mu_d to 0.5 %
             of ``mu_s - mu_d`` (5.3 epsilon cos(gamma) of worm speed, Table 1).
         frozen: parameters kept at their prior from the start.
         cross_validate: also fit on the first 70 % of the samples and report the
             fit % on the rest (``diagnostics_["cross_validation"]``).
-        stribeck_check: refit without the slowest samples and keep the Stribeck
-            curve only if it survives (``_stribeck_unstable``).
         quantization_check: refit with the encoders at twice their count, correct
             the estimate for the quantization bias and add its systematic std
             (calib/estimators/quantization.py).
@@ -153,13 +158,13 @@ class LeastSquaresEstimator:
     sigma_s: float = 0.03
     decimate: int = 8
     max_samples_per_run: int = 12000
-    min_speed: float = 0.004
+    min_speed: float = 0.001
     stop_guard_s: float = 0.1
     max_rel_std: float = 0.25
+    max_rel_std_of: dict[str, float] = field(default_factory=lambda: dict(MAX_REL_STD))
     stribeck_speed: float = 0.011
     frozen: tuple[str, ...] = ()
     cross_validate: bool = True
-    stribeck_check: bool = True
     quantization_check: bool = True
     timing_check: bool = True
     method_bias: bool = True
@@ -173,6 +178,7 @@ class LeastSquaresEstimator:
     reasons_: dict[str, str] = field(init=False, default_factory=dict)
     diagnostics_: dict[str, Any] = field(init=False, default_factory=dict)
     prior_: PlantParams | None = field(init=False, default=None)
+    prior_std_: dict[str, float] = field(init=False, default_factory=dict)
 
     # ------------------------------------------------------------------ data
     def _prepare(self, runs: Sequence[Run], prior: PlantParams) -> _Prepared:
@@ -180,6 +186,7 @@ class LeastSquaresEstimator:
         idx, ts = [], []
         su, sm, sv, sa = [], [], [], []
         thin: list[float] = []
+        dropped: list[float] = []
         for i, run in enumerate(runs):
             d = run.data
             kin = differentiate(run, prior, self.sigma_s)
@@ -218,6 +225,13 @@ class LeastSquaresEstimator:
             lost = flank_lost(run, prior)
             if lost is not None:  # a worm off its leading flank: not case I
                 ok &= ~_dilate(lost, n // 2)
+            # stick-slip windows (and slow ones too sparse to judge) biases the
+            # smoothed balance: drop them, and only them (calib/estimators/sliding.py)
+            check = stick_slip(run, prior.N, prior.N_beta)
+            slow_v = np.abs(np.nan_to_num(kin.theta_dot)) < self.stribeck_speed
+            ok &= ~_dilate(check.stick_slip | (check.unjudged & slow_v), n // 2)
+            dropped.append(float(np.mean(check.stick_slip[slow_v & kin.valid]))
+                           if np.any(slow_v & kin.valid) else 0.0)  # fmt: skip
             ok &= np.arange(ok.size) % self.decimate == 0
             n_ok = int(ok.sum())
             cap = self.max_samples_per_run
@@ -237,6 +251,7 @@ class LeastSquaresEstimator:
                         ("tau_u", "tau_m_alpha", "tau_m_beta", "theta_dot", "theta_ddot")),
                       single=parts[0].single)  # fmt: skip
         self._thin = float(np.max(thin))  # extra spacing of the kept samples (HAC lags)
+        self._stick_slip = dropped  # per run: fraction of slow samples in stick-slip
         return _Prepared(cat, float(np.median(su)), float(np.median(sm)), float(np.max(sv)),
                          float(np.max(sa)), np.concatenate(idx), np.concatenate(ts))  # fmt: skip
 
@@ -268,8 +283,15 @@ class LeastSquaresEstimator:
         return np.sqrt(var)
 
     # ------------------------------------------------------------------ fit
-    def fit(self, runs: Sequence[Run], prior: PlantParams) -> LeastSquaresEstimator:
-        """Estimate from ``runs`` starting at (and falling back to) ``prior``."""
+    def fit(self, runs: Sequence[Run], prior: PlantParams,
+            prior_std: dict[str, float] | None = None) -> LeastSquaresEstimator:  # fmt: skip
+        """Estimate from ``runs`` starting at (and falling back to) ``prior``.
+
+        ``prior_std``: std of the prior's values (plant keys, SI; default
+        ``parameters.prior_std`` of the prior alone). The parameters left frozen
+        carry it into the others' covariance (``_consider``).
+        """
+        self.prior_std_ = prior_std or default_prior_std(prior.as_dict())
         # small dense problems (12 000 x 10): BLAS threads only contend; on a loaded
         # 2-core machine two threads took 22-51 s, one 2 s (benchmarks/RESULTS.md)
         with threadpool_limits(limits=1, user_api="blas"):
@@ -278,14 +300,10 @@ class LeastSquaresEstimator:
     def _fit(self, runs: Sequence[Run], prior: PlantParams) -> LeastSquaresEstimator:
         self.prior_ = prior
         prep, frozen = self._fit_core(runs, prior, set(self.frozen))
-        if self.stribeck_check and any(self.identified_[n] for n in STRIBECK):
-            why = self._stribeck_unstable(runs, prior, frozen)
-            check = self.diagnostics_.pop("stribeck_check")
-            if why:
-                prep, frozen = self._fit_core(runs, prior, set(self.frozen) | STRIBECK)
-                for n in STRIBECK:
-                    self.reasons_[n] = why
-            self.diagnostics_["stribeck_check"] = {**check, "passed": not why}
+        self.diagnostics_["stick_slip"] = {
+            "window_s": WINDOW_S,
+            "slow_fraction_dropped": [float(x) for x in self._stick_slip],
+        }
         if self.quantization_check:
             self._quantization_bias(runs, prior, frozen)
         if self.timing_check:
@@ -309,40 +327,6 @@ class LeastSquaresEstimator:
                     self.cov_[k, k] += floors[n] ** 2
         self.diagnostics_["method_bias_std"] = floors
 
-    def _stribeck_unstable(self, runs: Sequence[Run], prior: PlantParams,
-                           frozen: set[str]) -> str:  # fmt: skip
-        """Why the Stribeck estimate cannot be trusted ('' if it can).
-
-        The Stribeck curve rests on the slowest samples, where closed-loop motion
-        stick-slips and the smoothed equation error is biased. A curve the data
-        really determine survives dropping the slowest of them: refit with
-        ``min_speed`` x 1.5 and require the same parameters identified and within
-        3 combined std (docs/estimators.md).
-        """
-        other = dataclasses.replace(
-            self, min_speed=1.5 * self.min_speed, quantization_check=False, timing_check=False,
-            method_bias=False, cross_validate=False, stribeck_check=False,
-            frozen=tuple(sorted(frozen)),
-        ).fit(runs, prior)  # fmt: skip
-        self.diagnostics_["stribeck_check"] = {
-            "min_speed": other.min_speed,
-            "params": {n: other.params_[n] for n in STRIBECK},
-            "identified": {n: other.identified_[n] for n in STRIBECK},
-        }
-        for n in sorted(STRIBECK):
-            if not self.identified_[n]:
-                continue
-            if not other.identified_[n]:
-                return (f"identified only with the samples below {other.min_speed:g} rad/s "
-                        "(stick-slip there biases it): not trusted")  # fmt: skip
-            d = abs(self.params_[n] - other.params_[n])
-            if d > 3.0 * np.hypot(self.std_[n], other.std_[n]):
-                return (
-                    f"{n} moves by {d:.3g} (> 3 std) when the samples below "
-                    f"{other.min_speed:g} rad/s are dropped (stick-slip): not trusted"
-                )
-        return ""
-
     def _fit_core(self, runs: Sequence[Run], prior: PlantParams,
                   frozen: set[str]) -> tuple[_Prepared, set[str]]:  # fmt: skip
         prep = self._prepare(runs, prior)
@@ -363,6 +347,7 @@ class LeastSquaresEstimator:
                 return self._nothing(prior, frozen, prep)
             result = self._solve(estimate, prior, free, prep)
             estimate, cov, names, mask, resid_var, sol = result
+            cov, consider = self._consider(estimate, prior, names, frozen, prep, mask, sol, cov)
             std = self._std(estimate, cov, names)
             # (name, inf, reason) or None
             worst = _null_direction(sol.jac, names, free, np.asarray(sol.x))
@@ -378,18 +363,18 @@ class LeastSquaresEstimator:
                     worst = (n, np.inf, f"ran onto its bound {BOUNDS[n]}")
                     break
                 rel = std[n] / abs(value) if value != 0 else np.inf
-                if not np.isfinite(rel) or rel > self.max_rel_std:
-                    if worst is None or rel > worst[1]:
-                        worst = (n, rel, f"relative std {rel:.2g} > {self.max_rel_std:g}")
+                limit = min(self.max_rel_std, self.max_rel_std_of.get(n, np.inf))
+                if not np.isfinite(rel) or rel > limit:
+                    if worst is None or rel / limit > worst[1]:
+                        worst = (n, rel / limit, f"relative std {rel:.2g} > {limit:g}")
             if worst is None:
                 break
             n, _rel, why = worst
             frozen.add(n)
             hint = ""
-            if n == "epsilon":
-                hint = " (needs slow motion below 0.006 rad/s)"
-            elif n.startswith("mu_s"):
-                hint = " (mu_s needs slow motion or breakaways)"
+            if n in STRIBECK:
+                hint = (" (needs steady sliding below 0.006 rad/s, or a breakaway test"
+                        f"{self._stick_slip_note()})")  # fmt: skip
             self.reasons_[n] = f"{why}: the data do not pin it down{hint}"
             estimate = estimate.with_values(**{n: getattr(prior, n)})
             if n in STRIBECK and prep.samples.theta_dot.size:
@@ -400,12 +385,55 @@ class LeastSquaresEstimator:
                     if other not in frozen:
                         frozen.add(other)
                         self.reasons_[other] = (
-                            f"left at the prior with {n} (the Stribeck region is not resolved)"
+                            f"left at the prior with {n} (the Stribeck region is not "
+                            f"resolved{self._stick_slip_note()})"
                         )
                         estimate = estimate.with_values(**{other: getattr(prior, other)})
                 prep = prep.take(np.abs(prep.samples.theta_dot) >= self.stribeck_speed)
         self._store(estimate, prior, cov, names, std, frozen, prep, mask, resid_var, sol)
+        self.diagnostics_["consider"] = consider
         return prep, frozen
+
+    def _consider(self, est: PlantParams, prior: PlantParams, names: list[str], frozen: set[str],
+                  prep: _Prepared, mask: NDArray[np.bool_], sol, cov: NDArray):  # fmt: skip
+        """Add the frozen parameters' prior uncertainty: ``P = P_stat + S P_c S^T``.
+
+        ``S = -(J^T J)^-1 J^T J_c`` is the sensitivity of the fitted vector to the
+        frozen values (``J_c`` by central differences of the weighted residual at
+        the solution, one per frozen parameter, step 1e-3 of its prior std), ``P_c``
+        the diagonal of their prior variances (``prior_std_``). A stale frozen
+        value shifts the fit by ``S d``: without this term more data would shrink
+        the std of a biased estimate (docs/estimators.md, "Consider covariance").
+        Returns the covariance and, per fitted parameter, its statistical and
+        consider std and the frozen parameter that dominates the latter.
+        """
+        x = prep.samples.take(mask)
+        sigma = self._sigma(est, prep, terms(est, x))
+        held = [n for n in ESTIMATED if n in frozen and self.prior_std_.get(n, 0.0) > 0.0]
+        jc = []
+        for n in held:
+            h = 1e-3 * self.prior_std_[n]
+            r = []
+            for sgn in (1.0, -1.0):
+                base = prior.with_values(**{n: getattr(est, n) + sgn * h})
+                r.append(terms(self._plant(base, names, np.asarray(sol.x)), x)["residual"])
+            jc.append((r[0] - r[1]) / (2.0 * h) / sigma)
+        stat = self._std(est, cov, names)
+        if not held:
+            return cov, {}
+        s_mat = -np.linalg.pinv(sol.jac.T @ sol.jac) @ (sol.jac.T @ np.stack(jc, axis=1))
+        sd = np.array([self.prior_std_[n] for n in held])
+        parts = s_mat * sd  # column j: the shift of the fit per 1 std of held[j]
+        total = cov + parts @ parts.T
+        full = self._std(est, total, names)
+        # per plant key: the std each frozen parameter alone contributes (rank-one parts)
+        each = [self._std(est, np.outer(parts[:, j], parts[:, j]), names) for j in range(len(held))]
+        consider = {}
+        for n in full:
+            j = int(np.argmax([e[n] for e in each]))
+            consider[n] = {"std_statistical": stat[n], "std": full[n],
+                           "dominant": held[j], "dominant_std": each[j][n]}  # fmt: skip
+        return total, consider
 
     def _quantization_bias(self, runs: Sequence[Run], prior: PlantParams,
                            frozen: set[str]) -> None:  # fmt: skip
@@ -457,7 +485,7 @@ class LeastSquaresEstimator:
         """
         other = dataclasses.replace(
             self, timing_shift=TIMING_SHIFT, quantization_check=False, timing_check=False,
-            stribeck_check=False, cross_validate=False, method_bias=False,
+            cross_validate=False, method_bias=False,
             frozen=tuple(sorted(frozen)),
         ).fit(runs, prior)  # fmt: skip
         shift, systematic = {}, {}
@@ -672,6 +700,8 @@ def integrated_autocorrelation(r: NDArray[np.float64], max_lag: int = 200) -> fl
     The variance of a mean of correlated samples is this many times that of
     white ones; the covariance of the estimate is inflated by it.
     """
+    if r.size == 0:
+        return 1.0
     r = r - r.mean()
     den = float(r @ r)
     if den == 0.0:

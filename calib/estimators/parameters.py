@@ -45,3 +45,33 @@ METHOD_BIAS: dict[str, float] = {
     "C_alpha": 0.0,
     "C_beta": 0.0,
 }
+
+#: relative std above which these parameters count as not identified (the others use
+#: the estimator's ``max_rel_std``, 0.25). A damping enters the controller only as
+#: ``C_T theta_dot``, a few % of the balance: a value known to 25 % would replace the
+#: file's with noise. At 5 % an identified damping is within 10 % at 2 std, the
+#: accuracy the mismatch matrix asks of it (benchmarks/RESULTS.md, "Mismatch matrix").
+MAX_REL_STD: dict[str, float] = {"C_alpha": 0.05, "C_beta": 0.05}
+
+
+#: relative prior std of a parameter the input file gives no ``calibration.std`` for:
+#: a value never calibrated (Table 1, a datasheet) is known to about 20 %; epsilon,
+#: the Stribeck speed, only to its order of magnitude (issue 13, deliverable 3)
+PRIOR_REL: dict[str, float] = {n: 0.20 for n in ESTIMATED} | {"epsilon": 0.50}
+
+
+def prior_std(values: dict[str, float], calibration_std: dict | None = None) -> dict[str, float]:
+    """Std of each ``ESTIMATED`` parameter before the data: the file's, else ``PRIOR_REL``.
+
+    Args:
+        values: the prior's values (plant keys, SI).
+        calibration_std: the input file's ``calibration.std`` (plant key -> std, SI),
+            if any; entries that are not positive finite numbers are ignored.
+    """
+    given = calibration_std or {}
+    out = {}
+    for n in ESTIMATED:
+        s = given.get(n)
+        ok = isinstance(s, int | float) and not isinstance(s, bool) and 0 < s < float("inf")
+        out[n] = float(s) if ok else PRIOR_REL[n] * abs(float(values[n]))
+    return out

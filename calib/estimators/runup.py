@@ -149,9 +149,15 @@ class RunupEstimator:
     reasons_: dict[str, str] = field(init=False, default_factory=dict)
     diagnostics_: dict[str, Any] = field(init=False, default_factory=dict)
 
-    def fit(self, runs: Sequence[Run], plant: PlantParams) -> RunupEstimator:
+    def fit(self, runs: Sequence[Run], plant: PlantParams,
+            held_std: dict[str, float] | None = None) -> RunupEstimator:  # fmt: skip
         """``plant``: the current estimate; its ``mu_s`` (the breakaway estimate) and
-        ``epsilon`` are the starting point, the rest is held."""
+        ``epsilon`` are the starting point, the rest is held.
+
+        ``held_std``: std of the held ``CONTEXT_REL`` parameters (the least-squares
+        std); their uncertainty enters the covariance as a consider term
+        ``S P_c S^T`` (``S`` the sensitivity of the fit to them, by differences).
+        """
         self.params_ = {n: float(getattr(plant, n)) for n in NAMES}
         self.std_ = dict.fromkeys(NAMES, float("nan"))
         self.identified_ = dict.fromkeys(NAMES, False)
@@ -165,7 +171,8 @@ class RunupEstimator:
         mu_s = np.array([plant.mu_s_alpha, plant.mu_s_beta])
         mu_s_std = PRIOR_REL * mu_s
         q = min(_count(run, plant) for run in runs if _channels(run, plant))
-        sol, cov, s2 = self._solve(events, plant, mu_s, mu_s_std, q)
+        sol, cov, s2, residuals = self._solve(events, plant, mu_s, mu_s_std, q)
+        cov, consider = _consider(sol, cov, plant, residuals, held_std or {})
         n = len(events)
         # statistical std (epsilon is fitted as its log: relative std) and floors
         stat = {
@@ -183,6 +190,7 @@ class RunupEstimator:
         self.diagnostics_.update({
             "residual_var": s2, "nfev": int(sol.nfev), "status": int(sol.status),
             "statistical_std": stat,
+            "consider_std": consider,
             "torque_offsets_Nm": [float(v) for v in sol.x[3 : 3 + n]],
             "crossings": int(sum(c.size for e in events for c, _, _ in e.crossings)),
         })  # fmt: skip
@@ -207,7 +215,7 @@ class RunupEstimator:
 
         def run_up(p: PlantParams, i: int, offset: float) -> tuple[NDArray, list[NDArray]]:
             e = events[i]
-            key = (i, p.epsilon, p.mu_s_alpha, p.mu_s_beta, offset)
+            key = (i, *p.as_dict().values(), offset)
             if key not in cache:
                 tm = e.torques.copy()
                 tm[:, 0 if e.onset.direction < 0 else 1] += e.onset.direction * offset
@@ -224,9 +232,9 @@ class RunupEstimator:
             t, *travel = cache[key]
             return t, travel
 
-        def fun(x: NDArray) -> NDArray:
-            p = plant.with_values(epsilon=float(np.exp(x[0])), mu_s_alpha=float(x[1]),
-                                  mu_s_beta=float(x[2]))  # fmt: skip
+        def residuals(x: NDArray, base: PlantParams) -> NDArray:
+            p = base.with_values(epsilon=float(np.exp(x[0])), mu_s_alpha=float(x[1]),
+                                 mu_s_beta=float(x[2]))  # fmt: skip
             out = [(x[1:3] - mu_s) / mu_s_std]
             k = 3 + n
             for i, e in enumerate(events):
@@ -237,6 +245,9 @@ class RunupEstimator:
                     out.append((tc - np.interp(levels, d, t)) / (e.period / np.sqrt(12.0)))
                     k += 1
             return np.concatenate(out)
+
+        def fun(x: NDArray) -> NDArray:
+            return residuals(x, plant)
 
         eps_lo, eps_hi = BOUNDS["epsilon"]
         x0 = np.r_[np.log(plant.epsilon), mu_s, np.zeros(n), np.full(n_o, 0.5 * q)]
@@ -254,7 +265,34 @@ class RunupEstimator:
         norms = np.linalg.norm(jac, axis=0)
         norms[norms == 0] = 1.0
         cov = np.linalg.pinv((jac / norms).T @ (jac / norms)) / np.outer(norms, norms) * s2
-        return sol, cov, s2
+        return sol, cov, s2, residuals
+
+
+def _consider(sol, cov: NDArray, plant: PlantParams, residuals,
+              held_std: dict[str, float]) -> tuple[NDArray, dict[str, float]]:  # fmt: skip
+    """Add the held parameters' uncertainty: ``cov + S P_c S^T``, ``S = -(J^T J)^-1 J^T J_c``.
+
+    ``J_c`` by central differences of the residuals at the solution, one std of
+    each held parameter either side (the run-ups are smooth in them at that scale).
+    Returns the covariance and, per held parameter, its contribution to the std of
+    epsilon (relative) for the diagnostics.
+    """
+    held = [n for n in CONTEXT_REL if held_std.get(n, 0.0) > 0.0]
+    if not held:
+        return cov, {}
+    cols = []
+    for n in held:
+        h = held_std[n]
+        up = residuals(sol.x, plant.with_values(**{n: getattr(plant, n) + h}))
+        down = residuals(sol.x, plant.with_values(**{n: getattr(plant, n) - h}))
+        cols.append((up - down) / (2.0 * h))
+    jac = sol.jac
+    norms = np.linalg.norm(jac, axis=0)
+    norms[norms == 0] = 1.0
+    a_inv = np.linalg.pinv((jac / norms).T @ (jac / norms)) / np.outer(norms, norms)
+    parts = -a_inv @ (jac.T @ np.stack(cols, axis=1)) * np.array([held_std[n] for n in held])
+    eps_part = {n: float(abs(parts[0, j])) for j, n in enumerate(held)}  # in log(epsilon)
+    return cov + parts @ parts.T, eps_part
 
 
 def _count(run: Run, plant: PlantParams) -> float:

@@ -23,6 +23,7 @@ import numpy as np
 from calib import __version__
 from calib.atomic import atomic_output, numbered_copy
 from calib.estimators.api import estimate
+from calib.estimators.parameters import prior_std
 from calib.io.errors import LogError
 from calib.io.load import load_runs
 from calib.io.mapping import Mapping, load_mapping
@@ -182,7 +183,8 @@ def propose(runs: Sequence[Run], paths: Sequence[Path], current: ParameterFile,
                 f"{', '.join(MOTION_CHANNELS)}; missing {', '.join(missing)})"
             )
     try:
-        est = estimate(runs, current.plant, estimator)
+        std0 = prior_std(current.plant.as_dict(), current.calibration.get("std"))
+        est = estimate(runs, current.plant, estimator, std0)
     except ValueError as exc:
         raise CalibrationInputError(f"{paths[0]}: {exc}") from None
     identified = [n for n, ok in est["identified"].items() if ok]

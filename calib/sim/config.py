@@ -62,6 +62,9 @@ class ControlExtras:
     #: noise, so that noise alone never unwinds a worm
     deadband: float = 0.05
     velocity_source: str = "worm"  # "worm" (encoders / N) or "link"
+    #: the PID's position error from the "link" encoder (the paper's) or the "worm"
+    #: encoders / N; the link encoder's count makes slow sliding stick-slip
+    position_source: str = "link"
     velocity_cutoff_hz: float = 40.0  # first-order low-pass on the backward difference
     accel_cutoff_hz: float = 10.0  # low-pass on the demand acceleration
     integral_limit: float = 0.01  # rad s, clamp on each direction's integral of e

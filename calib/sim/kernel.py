@@ -40,8 +40,9 @@ N_PLANT = 18
 (
     K_RATE, K_KU, K_KP_A, K_KI_A, K_KD_A, K_KP_B, K_KI_B, K_KD_B,
     K_TF, K_TH, K_TLIM, K_DEAD, K_VEL_SRC, K_VEL_FC, K_ACC_FC, K_ILIM, K_AMAX, K_SLEW,
-) = range(18)  # fmt: skip
-N_CTRL = 18
+    K_POS_SRC,
+) = range(19)  # fmt: skip
+N_CTRL = 19
 VEL_WORM, VEL_LINK = 0.0, 1.0
 
 # --- simulation configuration vector layout ---------------------------------
@@ -347,6 +348,7 @@ def run_kernel(P0, P_rate, K, S, tau_u_fine, noise, cmd_open, out):
     amax = K[C0 + K_AMAX]
     slew = K[C0 + K_SLEW] * Ts  # N m per control period
     vel_link = K[C0 + K_VEL_SRC] == VEL_LINK
+    pos_link = K[C0 + K_POS_SRC] == VEL_LINK
     a_v = 1.0 - np.exp(-2.0 * np.pi * K[C0 + K_VEL_FC] * Ts) if K[C0 + K_VEL_FC] > 0 else 1.0
     a_acc = 1.0 - np.exp(-2.0 * np.pi * K[C0 + K_ACC_FC] * Ts) if K[C0 + K_ACC_FC] > 0 else 1.0
 
@@ -424,7 +426,15 @@ def run_kernel(P0, P_rate, K, S, tau_u_fine, noise, cmd_open, out):
         thdd_d += a_acc * ((thd_d - thd_d_prev) * rate - thdd_d)
         pos_prev = pos_v
         thd_d_prev = thd_d
-        e = theta_d - th_m
+        # the position error from the link encoder (the paper's) or the worm encoders,
+        # N times finer: one link count (3.1e-4 rad) times Kp is a 1.6 rad/s^2 step,
+        # which makes slow sliding stick-slip (docs/simulator.md)
+        if pos_link:
+            e = theta_d - th_m
+        elif single:
+            e = theta_d - pa_m / en_a
+        else:
+            e = theta_d - 0.5 * (pa_m / en_a + pb_m / en_b)
         ed = thd_d - v_hat
 
         if open_loop:

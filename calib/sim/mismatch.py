@@ -49,8 +49,10 @@ class Mismatch:
         name: label of the cell.
         velocity_source: the rig controller's speed feedback, ``worm`` (encoders / N)
             or ``link`` (the link encoder).
-        velocity_cutoff_hz: low-pass on the controller's backward-difference speed;
-            a high cutoff with ``link`` feedback makes slow sliding stick-slip.
+        velocity_cutoff_hz: low-pass on the controller's backward-difference speed.
+        position_source: the PID's position error from the ``worm`` encoders / N
+            (slow sliding is steady) or the ``link`` encoder, whose count makes it
+            stick-slip (``MODEL.md``, "Slow sliding can be steady or stick-slip").
         t_current: the motors' current-loop time constant, s.
         timing_skew: samples by which the logged motor torques are late (+) or
             early (-) against the angles, beyond DATA.md's "held" convention.
@@ -65,6 +67,7 @@ class Mismatch:
     name: str = "nominal"
     velocity_source: str = "worm"
     velocity_cutoff_hz: float = 40.0
+    position_source: str = "worm"
     t_current: float = 1.0e-3
     timing_skew: float = 0.0
     mu_ratio: float = 1.0
@@ -142,6 +145,7 @@ def operation_log(
         **prior_file.controller.extra,
         "velocity_source": case.velocity_source,
         "velocity_cutoff_hz": case.velocity_cutoff_hz,
+        "position_source": case.position_source,
     }
     ctrl = dataclasses.replace(
         prior_file, controller=dataclasses.replace(prior_file.controller, extra=extra)

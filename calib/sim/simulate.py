@@ -89,6 +89,11 @@ def controller_vector(
             f"velocity_source must be 'worm' or 'link', not {extras.velocity_source!r}"
         )
     ctrl[kn.K_VEL_SRC] = kn.VEL_LINK if extras.velocity_source == "link" else kn.VEL_WORM
+    if extras.position_source not in ("worm", "link"):
+        raise ValueError(
+            f"position_source must be 'worm' or 'link', not {extras.position_source!r}"
+        )
+    ctrl[kn.K_POS_SRC] = kn.VEL_LINK if extras.position_source == "link" else kn.VEL_WORM
     ctrl[kn.K_VEL_FC] = extras.velocity_cutoff_hz
     ctrl[kn.K_ACC_FC] = extras.accel_cutoff_hz
     ctrl[kn.K_ILIM] = extras.integral_limit
