@@ -435,6 +435,14 @@ class LeastSquaresEstimator:
                            "dominant": held[j], "dominant_std": each[j][n]}  # fmt: skip
         return total, consider
 
+    def _stick_slip_note(self) -> str:
+        """'; slow motion stick-slipped in X % ...' when stick-slip windows were dropped."""
+        worst = max(self._stick_slip, default=0.0)
+        if worst <= 0.0:
+            return ""
+        return (f"; slow motion stick-slipped in up to {100 * worst:.0f} % of its windows, "
+                "which were dropped")  # fmt: skip
+
     def _quantization_bias(self, runs: Sequence[Run], prior: PlantParams,
                            frozen: set[str]) -> None:  # fmt: skip
         """Correct the identified parameters for encoder quantization (module docs)."""
