@@ -178,7 +178,7 @@ def test_cli_calibration_section(cli_run, table1):
     assert set(cal["updated"]) == changed  # exactly the values that differ from Table 1
     assert len(cal["updated"]) == len(changed)  # no duplicates
     assert cal["validation"]["passed"] is True
-    assert cal["validation"]["violations"] == []
+    assert "violations" not in cal["validation"]  # none: left out (rcl refuses [])
     assert cal["validation"]["draws"] == DRAWS
 
 
@@ -445,6 +445,19 @@ def test_replacing_out_keeps_the_previous_file_as_a_numbered_copy(lib_run):
     assert copy.read_bytes() == lib_run["old"]  # the old bytes, exactly
     assert out.read_bytes() != lib_run["old"]  # and out is the new file
     assert sorted(p.name for p in folder.iterdir()) == ["joint.1.yaml", "joint.yaml"]
+
+
+def test_written_files_obey_the_ros2_loading_rules(lib_run, cli_run):
+    """DATA.md's ROS 2 loading rules on every file calibrate wrote (new, numbered
+    copy, CLI) and the shipped ones: no empty sequence, no null, one type per key."""
+    from calib.model.ros2 import ros2_problems, type_conflicts
+
+    files = [lib_run["out"], lib_run["folder"] / "joint.1.yaml", cli_run["folder"] / "new.yaml",
+             *sorted((ROOT / "datasets" / "params").glob("*.yaml"))]  # fmt: skip
+    texts = {str(p): p.read_text(encoding="utf-8") for p in files}
+    for path, text in texts.items():
+        assert ros2_problems(text) == [], path
+    assert type_conflicts(texts) == []
 
 
 def test_first_write_makes_no_copy(cli_run):

@@ -21,6 +21,7 @@ from calib.model.params import (
     load_params,
     save_params,
 )
+from calib.model.ros2 import ros2_problems
 
 SHIPPED = Path(__file__).resolve().parents[1] / "datasets" / "params" / "paper-table1.yaml"
 
@@ -112,10 +113,10 @@ def test_shipped_file_calibration_block_and_comment() -> None:
     cal = pf.calibration
     assert isinstance(cal["created"], str) and cal["created"]
     assert cal["tool_version"] == "0.1.0"
-    assert cal["logs"] == []
-    assert cal["logs_sha256"] == []
-    assert cal["std"] == {}
-    assert cal["updated"] == []
+    # never calibrated: no logs, std or updates, and no empty sequence for rcl
+    for key in ("logs", "logs_sha256", "std", "updated"):
+        assert key not in cal
+    assert ros2_problems(SHIPPED.read_text(encoding="utf-8")) == []
     first = SHIPPED.read_text(encoding="utf-8").splitlines()[0]
     assert first.startswith("#") and "Table 1" in first and "Table 2" in first
 

@@ -120,6 +120,14 @@ def five_days(tmp_path_factory) -> Scenario:
 
 def test_five_days_of_drift_update_the_file_only_past_the_threshold(five_days):
     s = five_days
+    # every file the job wrote (the updated one and its numbered copies) loads in ROS 2
+    from calib.model.ros2 import ros2_problems, type_conflicts
+
+    written = {str(p): p.read_text(encoding="utf-8") for p in s.params.parent.glob("*.yaml")}
+    assert len(written) >= 2
+    for path, text in written.items():
+        assert ros2_problems(text) == [], path
+    assert type_conflicts(written) == []
     print(f"\n{'day':>3} {'truth':>8} {'estimate':>9} {'std':>9} {'z':>7} {'file after':>10} "
           f"{'mu_s file':>9} {'mu_s true':>9}  decision")  # fmt: skip
     for d, day in enumerate(s.days):

@@ -25,6 +25,7 @@ from typing import Any
 import yaml
 
 from calib.atomic import atomic_write_text
+from calib.model.ros2 import ros2_clean
 
 DEFAULT_NODE = "dual_worm_joint"
 
@@ -146,7 +147,8 @@ class ParameterFile:
         params: dict[str, Any] = {"plant": plant, "controller": controller}
         if self.calibration:
             params["calibration"] = self.calibration
-        return {self.node: {"ros__parameters": params}}
+        # rcl refuses empty sequences and reads null as a string: leave those keys out
+        return {self.node: {"ros__parameters": ros2_clean(params)}}
 
 
 def _number(path: Path, where: str, value: Any) -> float:

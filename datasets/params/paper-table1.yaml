@@ -35,7 +35,3 @@ dual_worm_joint:
     calibration:
       created: "2026-12-13T10:26:18Z"
       tool_version: "0.1.0"
-      logs: []
-      logs_sha256: []
-      std: {}
-      updated: []
