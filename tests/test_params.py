@@ -172,6 +172,29 @@ def test_round_trip_other_node(tmp_path: Path) -> None:
     assert load_params(out, node=None) == pf
 
 
+@pytest.mark.parametrize("layout", ["slashed", "nested"])
+def test_node_under_namespaces_is_read_and_kept(tmp_path: Path, layout: str) -> None:
+    """ROS 2 accepts ``/ns/node: ros__parameters:`` and ``ns: node: ros__parameters:``
+    (DATA.md, "ROS 2 loading rules"); both are the node ``/robot1/arm/dual_worm_joint``,
+    found by its name, and written back as one slashed key that rcl reads the same."""
+    body = shipped_doc()[DEFAULT_NODE]
+    doc = ({"/robot1/arm/dual_worm_joint": body} if layout == "slashed"
+           else {"robot1": {"arm": {"dual_worm_joint": body}}})  # fmt: skip
+    path = write_doc(tmp_path / "ns.yaml", doc)
+    pf = load_params(path)  # default node name, in any namespace
+    assert pf.node == "/robot1/arm/dual_worm_joint"
+    assert pf.plant == load_params(SHIPPED).plant
+    assert load_params(path, node="/robot1/arm/dual_worm_joint") == pf
+    out = tmp_path / "back.yaml"
+    save_params(pf, out)
+    assert load_params(out) == pf
+    assert ros2_problems(out.read_text(encoding="utf-8")) == []
+    # a namespace with no ros__parameters below it is refused, naming it
+    bad = write_doc(tmp_path / "bad.yaml", {"robot1": {"arm": {"dual_worm_joint": {"x": 1}}}})
+    with pytest.raises(ParameterFileError, match="ros__parameters"):
+        load_params(bad)
+
+
 def test_round_trip_is_stable_text(tmp_path: Path) -> None:
     a, b = tmp_path / "a.yaml", tmp_path / "b.yaml"
     save_params(calibrated_file(), a)

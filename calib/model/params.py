@@ -240,23 +240,50 @@ def controller_from_mapping(path: Path, raw: Any) -> ControllerParams:
     )
 
 
+def _nodes(path: Path, doc: Any, prefix: tuple[str, ...] = ()) -> list[tuple[str, Any]]:
+    """(node name, body) of every ``...: ros__parameters:`` in the document.
+
+    ROS 2 accepts a node under namespaces, as one key (``/ns/node:``) or nested
+    (``ns: node:``); both come back as ``/ns/node`` (a node without a namespace as
+    its bare name).
+    """
+    out = []
+    for key, body in doc.items():
+        parts = (*prefix, *[p for p in str(key).split("/") if p])
+        if isinstance(body, dict) and "ros__parameters" in body:
+            out.append(("/" + "/".join(parts) if len(parts) > 1 else parts[-1], body))
+        elif isinstance(body, dict) and body:
+            out.extend(_nodes(path, body, parts))
+        else:
+            name = "/".join(parts)
+            raise ParameterFileError(f"{path}: {name}.ros__parameters: missing key")
+    return out
+
+
+def _node_matches(found: str, expected: str) -> bool:
+    """``expected`` names ``found``: exactly, or by its last part in any namespace."""
+    if found.strip("/") == expected.strip("/"):
+        return True
+    return "/" not in expected and found.rsplit("/", 1)[-1] == expected
+
+
 def params_from_yaml_dict(path: Path, doc: Any, node: str | None = None) -> ParameterFile:
     """Validate a parsed YAML document. ``node`` None accepts any single node name."""
     if not isinstance(doc, dict) or not doc:
         raise ParameterFileError(f"{path}: file: not a ROS 2 parameter file (no node mapping)")
+    nodes = _nodes(path, doc)
     if node is None:
-        if len(doc) != 1:
+        if len(nodes) != 1:
             raise ParameterFileError(
-                f"{path}: file: expected one node, found {sorted(map(str, doc))}"
+                f"{path}: file: expected one node, found {sorted(n for n, _ in nodes)}"
             )
-        node = str(next(iter(doc)))
-    if node not in doc:
-        raise ParameterFileError(
-            f"{path}: {next(iter(doc))}: unknown node name (expected {node!r})"
-        )
-    body = doc[node]
-    if not isinstance(body, dict) or "ros__parameters" not in body:
-        raise ParameterFileError(f"{path}: {node}.ros__parameters: missing key")
+        chosen = nodes
+    else:
+        chosen = [(n, b) for n, b in nodes if _node_matches(n, node)]
+        if len(chosen) != 1:
+            what = "unknown node name" if not chosen else "more than one node named so"
+            raise ParameterFileError(f"{path}: {nodes[0][0]}: {what} (expected {node!r})")
+    node, body = chosen[0]
     params = body["ros__parameters"]
     if not isinstance(params, dict):
         raise ParameterFileError(f"{path}: {node}.ros__parameters: not a mapping")
