@@ -379,3 +379,12 @@ def test_rejects_missing_file(tmp_path: Path) -> None:
 
 def test_parameter_file_error_is_value_error() -> None:
     assert issubclass(ParameterFileError, ValueError)
+
+
+def test_table1_ships_inside_the_package() -> None:
+    """An installed wheel has no datasets/ folder: the default file is package data,
+    byte for byte the shipped datasets/params/paper-table1.yaml."""
+    from calib.cli.simulate import DEFAULT_PARAMS
+
+    assert "datasets" not in DEFAULT_PARAMS.parts
+    assert DEFAULT_PARAMS.read_bytes() == SHIPPED.read_bytes()

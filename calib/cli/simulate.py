@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from importlib import resources
 from pathlib import Path
 from typing import Annotated
 
@@ -14,7 +15,9 @@ from calib.sim.config import SimConfig
 from calib.sim.profiles import from_spec
 from calib.sim.simulate import simulate
 
-DEFAULT_PARAMS = Path(__file__).resolve().parents[2] / "datasets" / "params" / "paper-table1.yaml"
+#: the paper's Table 1 and 2, shipped inside the package (an installed wheel has no
+#: datasets/ folder); datasets/params/paper-table1.yaml is the same file
+DEFAULT_PARAMS = Path(str(resources.files("calib").joinpath("data", "paper-table1.yaml")))
 
 
 def run_simulation(
