@@ -3,7 +3,9 @@
 The generator (calib.measure.static_sim) is Table 3 made linear: 0.016 mm/N of
 tip deflection from end-float and 0.0208 mm/N from link/shaft flexibility at
 L = 0.4 m, read through a 20 000 counts/rev link encoder, 1 um gauges with
-0.5 um noise and a load cell with 0.02 N noise, all seeded.
+0.5 um noise and a load cell with 0.02 N noise, all seeded. The ramp tests use
+the same joint under a continuous 0 -> +20 -> 0 -> -20 -> 0 N ramp (10 s per
+leg, 50 Hz, force gauge 0.02 N noise read to 0.01 N).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from calib.cli.main import app
 from calib.io import Run, read_run, write_run
 from calib.io.errors import LogError
 from calib.measure.static import measure_static
-from calib.measure.static_sim import TABLE3, load_steps, static_test
+from calib.measure.static_sim import TABLE3, Rig, load_steps, ramp_test, static_test
 
 runner = CliRunner()
 R_THETA = 0.025  # m, Table 1 wheel pitch radius
@@ -57,18 +59,20 @@ def test_table3_with_axial_gauge():
 def test_table3_from_the_link_encoder_only():
     """Without d_axial, end-float is 1.3 link counts at 10 N: coarse, and the std says so."""
     run = static_test(seed=2, channels=("theta",))
-    truth = run.truth()
     res = measure_static(run)
-    assert res.end_float_source == "theta"
-    for value, std, key in (
-        (res.end_float_mm_per_N, res.end_float_mm_per_N_std, "end_float_mm_per_N"),
-        (res.link_mm_per_N, res.link_mm_per_N_std, "link_mm_per_N"),
-    ):
-        assert abs(value - truth[key]) < 3 * std
     # one count at the tip is 0.4 m * 3.1e-4 rad = 0.126 mm: over 64 steps of up
     # to 20 N that leaves a few % on 0.016 mm/N, far more than the gauge (0.1 %)
+    _check_encoder_only(res, run.truth(), 0.02)
+
+
+def _check_encoder_only(res, truth: dict[str, float], rel_min: float) -> None:
+    """End-float from theta: both shares' truth within 3 std, a relative std of
+    ``rel_min`` to 15 % on end-float (counts, not gauge noise), and the note."""
+    assert res.end_float_source == "theta"
+    for key in ("end_float_mm_per_N", "link_mm_per_N"):
+        assert abs(getattr(res, key) - truth[key]) < 3 * getattr(res, f"{key}_std"), key
     rel = res.end_float_mm_per_N_std / res.end_float_mm_per_N
-    assert 0.02 < rel < 0.15
+    assert rel_min < rel < 0.15
     assert any("link encoder" in n for n in res.notes)
 
 
@@ -150,6 +154,7 @@ def test_cli_json_lever_and_mapping(tmp_path):
                 "end_float_mm_per_N", "link_mm_per_N"):  # fmt: skip
         assert isinstance(out[key], float)
     assert out["lever_m"] == lever  # the log's metadata, not the 0.4 default
+    assert out["test_kind"] == "steps"
     truth = run.truth()
     assert abs(out["end_float_compliance"] - truth["end_float_compliance"]) < (
         3 * out["end_float_compliance_std"]
@@ -193,3 +198,90 @@ def test_cli_bad_lever(tmp_path):
     assert res.exit_code == 2 and res.output.strip().startswith("error: --lever")
     res = runner.invoke(app, ["measure", "static", str(log)])
     assert res.exit_code == 0 and "end-float" in res.stdout
+
+
+def test_ramp_with_gauge_noise():
+    """A motorised stand's ramp: Table 3 within 5 % and 3 std, play and hysteresis too.
+
+    The slopes' std (0.25 % here: 1 800 samples of 0.5 um noise on a 20 um axial
+    range, times 16 at the tip) is far below 5 %, so 5 % tests the model, 3 std the std.
+    """
+    play, hyst = 5e-6, 10e-6  # m of worm axial play, m of link hysteresis at the tip
+    run = ramp_test(seed=11, rig=Rig(axial_play_m=play, hysteresis_m=hyst))
+    truth = run.truth()
+    res = measure_static(run)
+    assert res.test_kind == "ramp" and res.n_steps == 3  # up, down through zero, up
+    _check(res.end_float_mm_per_N, truth["end_float_mm_per_N"], res.end_float_mm_per_N_std, 0.05)
+    _check(res.link_mm_per_N, truth["link_mm_per_N"], res.link_mm_per_N_std, 0.05)
+    _check(res.end_float_compliance, truth["end_float_compliance"],
+           res.end_float_compliance_std, 0.05)  # fmt: skip
+    _check(res.link_compliance, truth["link_compliance"], res.link_compliance_std, 0.05)
+    # the play is the jump at zero force: 5 um, std 0.06 um (3 std and 5 %)
+    _check(res.end_float_play, play, res.end_float_play_std, 0.05)
+    # the hysteresis is fitted on 1 800 samples but takes 0.5 N of the 2 N cut to cross
+    _check(res.link_hysteresis, hyst, res.link_hysteresis_std, 0.2)
+    for side in ("loading", "unloading"):
+        b = res.branches["link"]
+        _check(b[f"{side}_mm_per_N"], truth["link_mm_per_N"], b[f"{side}_mm_per_N_std"], 0.05)
+
+
+def test_ramp_std_accounts_for_correlation():
+    """Over 20 seeds the errors divided by the reported std have an rms near 1.
+
+    The rms of 20 standard normals is 1 +- 0.16; the band [0.65, 1.45] is over 2
+    of those std wide each way. A std that ignored the samples' correlation (the
+    link share's d_axial quantization, the HAC sandwich) would still pass here; the
+    point is that the HAC does not inflate white noise either.
+    """
+    z = []
+    for seed in range(200, 220):
+        run = ramp_test(seed=seed)
+        truth = run.truth()
+        res = measure_static(run)
+        z.append(
+            (res.end_float_mm_per_N - truth["end_float_mm_per_N"]) / res.end_float_mm_per_N_std
+        )
+        z.append((res.link_mm_per_N - truth["link_mm_per_N"]) / res.link_mm_per_N_std)
+    rms = float(np.sqrt(np.mean(np.square(z))))
+    assert 0.65 < rms < 1.45, rms
+
+
+def test_ramp_from_the_link_encoder_only():
+    """Without d_axial: 2.5 counts of end-float over the ramp, a few % std, truth in 3 std."""
+    run = ramp_test(seed=12, channels=("theta",), rig=Rig(axial_play_m=5e-6))
+    res = measure_static(run)
+    assert res.test_kind == "ramp"
+    # the quantization error follows the slowly moving angle, correlated over
+    # seconds: the HAC std is 3.4 % (OLS, as if the 1 800 samples were independent: 0.9 %)
+    _check_encoder_only(res, run.truth(), 0.01)
+    assert abs(res.end_float_play - 5e-6) < 3 * res.end_float_play_std
+
+
+def test_neither_steps_nor_ramp_is_refused(tmp_path):
+    rng = np.random.default_rng(13)
+    n = 2000
+    data = pd.DataFrame({
+        "t": np.arange(n) * 0.02,
+        "theta": np.zeros(n),
+        "f_tip": rng.uniform(-20.0, 20.0, n),  # a loose gauge: noise, no load history
+        "d_tip": rng.normal(0.0, 1e-5, n),
+        "d_axial": rng.normal(0.0, 1e-6, n),
+    })  # fmt: skip
+    log = tmp_path / "garbage.csv"
+    write_run(Run(data, {"lever_m": "0.4"}), log)
+    with pytest.raises(LogError, match="f_tip: neither a step test nor a ramp") as err:
+        measure_static(read_run(log))
+    assert str(log) in str(err.value) and "0 steady force step" in str(err.value)
+    res = runner.invoke(app, ["measure", "static", str(log)])
+    assert res.exit_code == 2 and res.output.strip() == f"error: {err.value}"
+    assert len(res.output.strip().splitlines()) == 1
+    # the ramp through the CLI: the same JSON fields, and the kind
+    ramp_log = tmp_path / "ramp.csv"
+    write_run(ramp_test(seed=14), ramp_log)
+    res = runner.invoke(app, ["measure", "static", str(ramp_log), "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    assert out["test_kind"] == "ramp"
+    for key in ("end_float_compliance", "link_compliance", "end_float_play",
+                "end_float_mm_per_N", "link_mm_per_N"):  # fmt: skip
+        assert isinstance(out[key], float) and isinstance(out[f"{key}_std"], float)

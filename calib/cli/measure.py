@@ -72,7 +72,10 @@ def _backlash_text(log: Path, r: BacklashResult) -> str:
 
 
 def _static_text(log: Path, r: StaticResult) -> str:
-    lines = [f"{log}: static test, lever {r.lever_m:g} m, end-float from {r.end_float_source}"]
+    kind = "force ramp" if r.test_kind == "ramp" else "force steps"
+    lines = [
+        f"{log}: static test ({kind}), lever {r.lever_m:g} m, end-float from {r.end_float_source}"
+    ]
     lines.append(
         f"  end-float: {r.end_float_mm_per_N:.4g} +- {r.end_float_mm_per_N_std:.2g} mm/N at the "
         f"tip = {r.end_float_compliance:.4g} +- {r.end_float_compliance_std:.2g} rad/(N m)"
@@ -94,7 +97,10 @@ def _static_text(log: Path, r: StaticResult) -> str:
             f"  at {row['force_N']:g} N: total {row['total_mm']:.3f} mm = end-float "
             f"{row['end_float_mm']:.3f} + link/shaft {row['link_mm']:.3f}"
         )
-    lines.append(f"  {r.n_steps} force steps, {r.n_points} points fitted")
+    if r.test_kind == "ramp":
+        lines.append(f"  {r.n_steps} force sweeps, {r.n_points} samples fitted")
+    else:
+        lines.append(f"  {r.n_steps} force steps, {r.n_points} points fitted")
     lines += [f"  note: {n}" for n in r.notes]
     return "\n".join(lines)
 
@@ -134,8 +140,9 @@ def static_command(
 ) -> None:
     """End-float compliance and play, link/shaft flexibility from a static deflection test.
 
-    Needs f_tip, d_tip and d_axial or theta. Exit code 0, or 2 with one line on
-    stderr for bad input.
+    A step test (force plateaus) or a slow continuous ramp (0 -> +F -> 0 -> -F -> 0),
+    detected from f_tip. Needs f_tip, d_tip and d_axial or theta. Exit code 0, or 2
+    with one line on stderr for bad input (also a force that is neither).
     """
     if lever is not None and not lever > 0.0:
         _fail(f"--lever: must be > 0 m (got {lever!r})")
