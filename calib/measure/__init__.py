@@ -4,10 +4,11 @@
   fit of ``theta`` against ``phi/N``, per worm, with the ISO 230-2 style reversal
   value and repeatability (:mod:`calib.measure.backlash`).
 - :func:`measure_static`: end-float compliance (rad/(N m)) and play, link/shaft
-  flexibility (m/N at the tip), loading and unloading branches
-  (:mod:`calib.measure.static`).
-- :func:`static_test`: a static test with known truth built from the paper's
-  Table 3 (:mod:`calib.measure.static_sim`).
+  flexibility (m/N at the tip), loading and unloading branches, from a step test
+  or a force ramp (:mod:`calib.measure.static`).
+- :func:`static_test`, :func:`ramp_test`: a static step test, or a continuous
+  force ramp, with known truth built from the paper's Table 3
+  (:mod:`calib.measure.static_sim`).
 
 Derivations and the rig procedures: ``docs/measurement.md``.
 """
@@ -22,7 +23,7 @@ from calib.measure.backlash import (
     reversal_profile,
 )
 from calib.measure.static import StaticResult, measure_static
-from calib.measure.static_sim import static_test
+from calib.measure.static_sim import ramp_test, static_test
 
 __all__ = [
     "BacklashResult",
@@ -31,6 +32,7 @@ __all__ = [
     "WormBacklash",
     "measure_backlash",
     "measure_static",
+    "ramp_test",
     "reversal_profile",
     "static_test",
 ]

@@ -14,6 +14,11 @@ axial play); the worm's axial displacement is ``d_axial = r_theta delta_theta``
 ``z = x tan(gamma)``); the tip moves by ``L delta_theta`` plus the link/shaft
 bending ``d_link``. Sensors: link encoder (floor, 20 000 counts/rev), dial or
 LVDT gauges (1 um resolution, 0.5 um noise), load cell (0.02 N noise).
+
+:func:`static_test` holds the force in steps; :func:`ramp_test` drives it along a
+slow continuous ramp (a motorised stand: 0 -> +20 -> 0 -> -20 -> 0 N) through the
+same joint and instruments, with a force gauge read to 0.01 N and, optionally, a
+slow AR(1) drift of the gauges.
 """
 
 from __future__ import annotations
