@@ -285,3 +285,13 @@ def test_neither_steps_nor_ramp_is_refused(tmp_path):
     for key in ("end_float_compliance", "link_compliance", "end_float_play",
                 "end_float_mm_per_N", "link_mm_per_N"):  # fmt: skip
         assert isinstance(out[key], float) and isinstance(out[f"{key}_std"], float)
+
+
+def test_ramp_wide_hysteresis_is_noted():
+    """60 um of link hysteresis at 0.0208 mm/N takes 2.9 N to cross between the
+    branches, more than the 2 N (10 % of the peak) cut after a turnaround: noted,
+    and the slope is still within 5 % (the crossing only bends the branch ends)."""
+    run = ramp_test(seed=15, rig=Rig(hysteresis_m=60e-6))
+    res = measure_static(run)
+    assert any(n.startswith("link: the hysteresis takes 2.9 N") for n in res.notes), res.notes
+    assert res.link_mm_per_N == pytest.approx(run.truth()["link_mm_per_N"], rel=0.05)
