@@ -142,8 +142,10 @@ def _inputs(run: Run, lever_m: float | None, r_theta: float | None) -> _Inputs:
     if not (L > 0.0 and r_th > 0.0):
         raise LogError(path, "file", f"lever ({L} m) and r_theta ({r_th} m) must be > 0")
     f = run.data["f_tip"].to_numpy(dtype=np.float64)
-    if not np.all(np.isfinite(f)) or np.max(np.abs(f)) <= 0.0:
-        raise LogError(path, "f_tip", "no load applied (f_tip is zero or not finite)")
+    if not np.all(np.isfinite(f)):
+        raise LogError(path, "f_tip", f"{int(np.sum(~np.isfinite(f)))} samples are not finite")
+    if np.max(np.abs(f)) <= 0.0:
+        raise LogError(path, "f_tip", "no load applied (f_tip is zero throughout)")
     d_tip = run.data["d_tip"].to_numpy(dtype=np.float64)
     raw = run.data[ef_key].to_numpy(dtype=np.float64)
     to_tip = L / r_th if ef_key == "d_axial" else L  # reading -> m at the tip
