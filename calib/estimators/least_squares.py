@@ -258,14 +258,7 @@ class LeastSquaresEstimator:
         return prior.with_values(**values)
 
     def _sigma(self, p: PlantParams, prep: _Prepared, tt: dict[str, NDArray]) -> NDArray:
-        var = (
-            prep.sigma_u**2
-            + (tt["k_a"] * prep.sigma_m) ** 2
-            + (tt["k_b"] * prep.sigma_m) ** 2
-            + (tt["J_T"] * prep.sigma_a) ** 2
-            + (tt["C_T"] * prep.sigma_v) ** 2
-        )
-        return np.sqrt(var)
+        return residual_sigma(prep, tt)
 
     # ------------------------------------------------------------------ fit
     def fit(self, runs: Sequence[Run], prior: PlantParams) -> LeastSquaresEstimator:
@@ -612,6 +605,34 @@ class LeastSquaresEstimator:
                 "cost": float(sol.cost),
             },
         }
+
+
+def prepare_samples(runs: Sequence[Run], plant: PlantParams, **settings: Any) -> _Prepared:
+    """The samples the least-squares fit uses, and their noise levels (public).
+
+    Exactly what ``LeastSquaresEstimator(**settings)`` selects from ``runs``
+    (filtered torques and angle derivatives per segment; moving, away from stops
+    and reversals, both worms on their flanks; every ``decimate``-th sample) with
+    the channels' white-noise std through the filters (N m, rad/s, rad/s^2).
+    ``settings``: the estimator's fields (``sigma_s``, ``decimate``,
+    ``max_samples_per_run``, ``min_speed``, ``stop_guard_s``, ``timing_shift``).
+    """
+    return LeastSquaresEstimator(**settings)._prepare(runs, plant)
+
+
+def residual_sigma(prep: _Prepared, tt: dict[str, NDArray]) -> NDArray:
+    """Predicted std (N m) of eq (7)'s residual per sample: sensor noise through eq (7).
+
+    ``tt`` is :func:`calib.estimators.equation.terms` at ``prep.samples``.
+    """
+    var = (
+        prep.sigma_u**2
+        + (tt["k_a"] * prep.sigma_m) ** 2
+        + (tt["k_b"] * prep.sigma_m) ** 2
+        + (tt["J_T"] * prep.sigma_a) ** 2
+        + (tt["C_T"] * prep.sigma_v) ** 2
+    )
+    return np.sqrt(var)
 
 
 #: smallest singular value of the column-normalised Jacobian, relative to the largest,
