@@ -77,6 +77,10 @@ class _Prepared:
                          self.sigma_a, self.run_index[mask], self.t[mask])  # fmt: skip
 
 
+#: the public name of the prepared samples (:func:`prepare_samples`)
+Prepared = _Prepared
+
+
 def flank_lost(run: Run, plant: PlantParams, counts: float = 3.0) -> NDArray[np.bool_] | None:
     """Samples where the two worms do not ride together on the wheel (dual worm).
 
