@@ -133,8 +133,11 @@ def test_calibration_set_identifies_the_dampings_mu_s_and_epsilon(tmp_path, tabl
         "epsilon" in cal["std"]
         and abs(new["epsilon"] - truth["epsilon"]) < 3 * cal["std"]["epsilon"]
     )
-    # the open-loop breakaway log is predicted from its own held-out events
-    assert r.validation.fit_percent is not None and r.validation.fit_percent > 80.0
+    # the data gate ran on the motion log's held-out part; the breakaway test (no user)
+    # was fitted whole and is not gated
+    g = r.validation.data_gate
+    assert g is not None and g.passed and len(g.new) == 1
+    assert g.not_gated == [str(BREAKAWAY)]
 
 
 def test_cli_keeps_what_the_data_did_not_identify(cli_run, table1):
@@ -178,7 +181,9 @@ def test_cli_calibration_section(cli_run, table1):
     assert set(cal["updated"]) == changed  # exactly the values that differ from Table 1
     assert len(cal["updated"]) == len(changed)  # no duplicates
     assert cal["validation"]["passed"] is True
-    assert cal["validation"]["violations"] == []
+    assert "violations" not in cal["validation"]  # none, and DATA.md forbids an empty list
+    gate = cal["validation"]["data_gate"]
+    assert gate["passed"] is True and gate["regimes_failed"] == 0 and gate["regimes_tested"] > 0
     assert cal["validation"]["draws"] == DRAWS
 
 
@@ -187,10 +192,13 @@ def test_cli_validation_beats_the_old_file(cli_run):
     assert v["passed"] is True
     # the paper's criterion, in every draw and input, for the new file
     assert v["max_tracking_error_rad"] < 1.5e-3
-    # held-out prediction: the Table 1 plant misses the worn joint's motion by far
-    # (fit % below zero), the identified one follows it
-    assert v["fit_percent"] > v["old_fit_percent"] + 20.0
-    assert v["fit_percent"] > 0.0
+    # the data gate on the held-out 30 %: the new file passes, and explains the worn joint's
+    # torques far better than Table 1 (whose friction is 10-25 % low: its residual is
+    # ~100 times the noise, the new file's within a few times it)
+    g = v["data_gate"]
+    assert g["passed"] is True and g["regimes_failed"] == 0
+    assert g["weighted_rms"] < 0.1 * g["old_weighted_rms"]
+    assert abs(g["worst_bias_Nm"]) <= g["worst_bound_Nm"] < abs(g["old_worst_bias_Nm"])
     # rms over all draws and inputs: not worse than the old file's
     assert v["rms_tracking_error_rad"] <= v["old_rms_tracking_error_rad"]
     # the max is within about one link-encoder count (3.1e-4 rad) for both files, so
@@ -225,8 +233,8 @@ def test_json_is_the_only_thing_on_stdout(cli_run):
     doc = json.loads(res.stdout)  # raises on anything before or after the one object
     assert isinstance(doc, dict)
     assert {"params", "std", "updated", "validation", "out"} <= set(doc)
-    assert {"passed", "max_tracking_error_rad", "old_max_tracking_error_rad", "fit_percent",
-            "violations"} <= set(doc["validation"])  # fmt: skip
+    assert {"passed", "max_tracking_error_rad", "old_max_tracking_error_rad", "data_gate",
+            "closed_loop_passed"} <= set(doc["validation"])  # fmt: skip
     assert doc["out"] == str(out)
     written = load_params(out, node=None)
     assert doc["params"] == written.plant.as_dict()

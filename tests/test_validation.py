@@ -219,10 +219,9 @@ def test_validate_the_truth_as_candidate_passes(worn, table1, excite_run):
     for name in v.inputs:
         assert v.per_input[name]["new"]["failed_draws"] == 0
         assert v.per_input[name]["new"]["max_motor_torque_Nm"] <= LIMIT * (1 + 1e-6)
-    # the prediction check of the true plant on its own log
-    assert v.fit_percent > 90.0
-    assert v.old_fit_percent < v.fit_percent - 50.0
     assert v.as_dict()["passed"] is True
+    # the closed loop alone: no data gate ran (calib.validation.data_gate, with_gate)
+    assert v.data_gate is None and "data_gate" not in v.summary()
 
 
 def test_validate_rejects_zero_draws(worn):

@@ -17,7 +17,8 @@ from calib.io.errors import LogError
 from calib.io.load import load_runs
 from calib.jobs.calibrate import CalibrationInputError, CalibrationResult, calibrate
 from calib.model.params import ParameterFileError, load_params
-from calib.validation.closed_loop import ValidationResult, validate
+from calib.validation.closed_loop import ValidationResult, validate, with_gate
+from calib.validation.data_gate import data_gate, figures_text, has_user
 
 EXIT_VALIDATION_FAILED = 1
 
@@ -26,16 +27,31 @@ def _fmt(x: float | None, unit: str = "") -> str:
     return "-" if x is None else f"{x:.3g}{unit}"
 
 
+def _gate_text(v: ValidationResult) -> list[str]:
+    g = v.data_gate
+    if g is None:
+        return []
+    lines = [f"data gate: {'PASSED' if g.passed else 'FAILED'} (eq 7 residual per regime, "
+             f"{len(g.new)} log(s); |bias| must stay within its bound)", "  new file:",
+             *figures_text(g.new, "    ")]  # fmt: skip
+    if g.old is not None:
+        lines += ["  current file:", *figures_text(g.old, "    ")]
+    if g.not_gated:
+        lines.append(f"  not gated (no user in the log): {', '.join(g.not_gated)}")
+    return lines
+
+
 def _validation_text(v: ValidationResult) -> list[str]:
+    closed = v.passed if v.closed_loop_passed is None else v.closed_loop_passed
     lines = [
-        f"validation: {'PASSED' if v.passed else 'FAILED'} ({v.draws} draws x "
+        *_gate_text(v),
+        f"closed loop: {'PASSED' if closed else 'FAILED'} ({v.draws} draws x "
         f"{len(v.inputs)} inputs: {', '.join(v.inputs)})",
         f"  max tracking error  new {_fmt(v.max_tracking_error_rad, ' rad')}"
         f"  old {_fmt(v.old_max_tracking_error_rad, ' rad')}  (criterion {v.criterion_rad:g})",
         f"  rms tracking error  new {_fmt(v.rms_tracking_error_rad, ' rad')}"
         f"  old {_fmt(v.old_rms_tracking_error_rad, ' rad')}",
-        f"  prediction fit (held-out theta)  new {_fmt(v.fit_percent, ' %')}"
-        f"  old {_fmt(v.old_fit_percent, ' %')}",
+        f"validation: {'PASSED' if v.passed else 'FAILED'}",
     ]
     lines += [f"  violation: {x}" for x in v.violations[:10]]
     if len(v.violations) > 10:
@@ -134,7 +150,9 @@ def _diag_cov(pf, names: list[str]) -> tuple[np.ndarray | None, list[str]]:
 def validate_command(
     params: Annotated[Path, typer.Argument(help="parameter file to validate")],
     plant: Annotated[Path | None, typer.Option(help="true plant to simulate")] = None,
-    log: Annotated[list[Path] | None, typer.Option("--log", help="log to replay")] = None,
+    log: Annotated[
+        list[Path] | None, typer.Option("--log", help="log to gate on and replay")
+    ] = None,
     current: Annotated[Path | None, typer.Option(help="file to compare with")] = None,
     map: Annotated[Path | None, typer.Option("--map", help="mapping file (YAML)")] = None,
     draws: Annotated[int, typer.Option(help="plants drawn")] = 20,
@@ -142,7 +160,11 @@ def validate_command(
     seed: Annotated[int, typer.Option(help="seed of draws and sensor noise")] = 0,
     quiet: Annotated[bool, typer.Option("--quiet", help="no progress bars")] = False,
 ) -> None:
-    """Closed-loop validation of a parameter file on its own (see calibrate)."""
+    """Validate a parameter file: the data gate on the logs, and the closed loop (see calibrate).
+
+    Exit 1 when the file's plant does not explain the logs (the data gate) or a
+    closed-loop criterion fails.
+    """
     try:
         pf = load_params(params, node=None)
         truth = load_params(plant, node=None).plant if plant is not None else pf.plant
@@ -162,6 +184,14 @@ def validate_command(
     with progress_bar(quiet) as bar:
         v = validate(pf, truth, cov, names, loaded.runs, cur, draws, seed,
                      progress=(lambda d, t: bar("validating", d, t)) if bar else None)  # fmt: skip
+    # the data gate: logs given to validate were not fitted with this file
+    runs = loaded.runs
+    if runs:
+        used = [r for r in runs if has_user(r)]
+        skipped = [str(p) for r, p in zip(runs, log or [], strict=True) if not has_user(r)]
+        gate = data_gate(pf.plant, used, cur.plant if cur is not None else None,
+                         not_gated=skipped)  # fmt: skip
+        v = with_gate(v, gate)
     result: dict[str, Any] = v.as_dict()
     if as_json:
         typer.echo(dumps(result))

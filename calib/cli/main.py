@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from calib.cli.calibrate import calibrate_command, validate_command
+from calib.cli.compare import compare_command
 from calib.cli.estimate import estimate_command
 from calib.cli.inspect import inspect_command
 from calib.cli.measure import measure_app
@@ -18,6 +19,7 @@ app.command("simulate")(simulate_command)
 app.command("estimate")(estimate_command)
 app.command("calibrate")(calibrate_command)
 app.command("validate")(validate_command)
+app.command("compare")(compare_command)
 app.command("recalibrate")(recalibrate_command)
 app.command("history")(history_command)
 app.command("report")(report_command)

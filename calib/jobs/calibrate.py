@@ -1,11 +1,15 @@
 """``calibrate``: logs -> estimates -> measurements -> parameter file -> validation.
 
 The library function behind ``calib calibrate`` (and the scheduled job): it
-reads the logs, runs the estimator, takes backlash and end-float from the test
-logs if given, builds the candidate parameter file (only identified parameters
-change), validates it in closed loop against the current file, and writes it
-atomically only if validation passed (or ``force``). An existing file at ``out``
-is kept as a numbered copy before it is replaced.
+reads the logs, runs the estimator on the fit part of each motion log
+(:func:`calib.validation.data_gate.split_runs`: the last 30 % of each segment
+is held out; a test log without a user is fitted whole), takes backlash and
+end-float from the test logs if given, builds the candidate parameter file
+(only identified parameters change), gates it on the held-out part (the data
+gate: does its plant explain the logged torques, better than the current
+file's?), validates it in closed loop against the current file, and writes it
+atomically only if both passed (or ``force``). An existing file at ``out`` is
+kept as a numbered copy before it is replaced.
 """
 
 from __future__ import annotations
@@ -28,7 +32,8 @@ from calib.io.load import load_runs
 from calib.io.mapping import Mapping, load_mapping
 from calib.io.run import Run
 from calib.model.params import ParameterFile, dump_params, load_params
-from calib.validation.closed_loop import ValidationResult, validate
+from calib.validation.closed_loop import ValidationResult, validate, with_gate
+from calib.validation.data_gate import data_gate, has_user, split_runs
 
 #: channels every motion log must have for friction calibration (DATA.md)
 MOTION_CHANNELS = ("theta", "tau_u", "tau_m_alpha")
@@ -181,8 +186,9 @@ def propose(runs: Sequence[Run], paths: Sequence[Path], current: ParameterFile,
                 f"{path}: {missing[0]}: missing channel (friction calibration needs "
                 f"{', '.join(MOTION_CHANNELS)}; missing {', '.join(missing)})"
             )
+    fit_runs, _ = split_runs(runs)  # the held-out part is the data gate's (validate_proposal)
     try:
-        est = estimate(runs, current.plant, estimator)
+        est = estimate(fit_runs, current.plant, estimator)
     except ValueError as exc:
         raise CalibrationInputError(f"{paths[0]}: {exc}") from None
     identified = [n for n, ok in est["identified"].items() if ok]
@@ -217,7 +223,11 @@ def validate_proposal(result: CalibrationResult, runs: Sequence[Run], paths: Seq
                       params_path: str | Path, draws: int = 20, seed: int = 0,
                       progress: Progress | None = None,
                       now: datetime | None = None) -> CalibrationResult:  # fmt: skip
-    """Validate the candidate in closed loop and fill in its ``calibration`` section."""
+    """Gate the candidate on the held-out data, validate it in closed loop, fill in ``calibration``.
+
+    ``runs`` are the whole logs (as given to :func:`propose`, which fitted their
+    fit parts).
+    """
     est, current, plant = result.estimates, result.current, result.candidate.plant
     cov = np.asarray(est["cov"]) if est.get("cov") is not None else None
     if progress is not None:
@@ -227,6 +237,11 @@ def validate_proposal(result: CalibrationResult, runs: Sequence[Run], paths: Seq
         draws=draws, seed=seed,
         progress=None if progress is None else (lambda d, t: progress("validating", d, t)),
     )  # fmt: skip
+    # the data gate on the part of each motion log the estimate was not fitted on
+    held = split_runs(runs)[1]
+    skipped = [str(p) for r, p in zip(runs, paths, strict=True) if not has_user(r)]
+    gate = data_gate(plant, held, current.plant, fitted_on_logs=True, not_gated=skipped)
+    v = with_gate(v, gate)
     stamp = (now or datetime.now(UTC)).astimezone(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
     calibration = {
         "created": stamp,
@@ -240,6 +255,8 @@ def validate_proposal(result: CalibrationResult, runs: Sequence[Run], paths: Seq
         "not_identified": result.reasons,
         "validation": v.summary(max_violations=20),
     }
+    if not calibration["updated"]:  # DATA.md's ROS 2 rules: no empty sequence
+        del calibration["updated"]
     for kind, m in result.measurements.items():
         calibration[f"{kind}_log"] = m["log"]
         calibration[f"{kind}_log_sha256"] = _sha256(Path(m["log"]))

@@ -418,3 +418,37 @@ def history(series: dict[str, dict[str, Any]]) -> bytes:
     for ax in axes[len(names) :]:
         ax.set_visible(False)
     return png(fig)
+
+
+def gate_regimes(files: Sequence[tuple[str, Sequence[Any]]]) -> bytes:
+    """The data gate per regime: each file's mean residual against its own bound, per log.
+
+    ``files``: (label, list of :class:`calib.validation.data_gate.LogFigures`).
+    One panel per log; per tested regime and file a pale bar of +-bound and the
+    bias as a marker with its +-1 standard error: a marker outside its bar fails.
+    """
+    logs = [lf.log for lf in files[0][1]] if files else []
+    fig = _figure(11, 1.2 + 3.0 * max(len(logs), 1))
+    axes = np.atleast_1d(fig.subplots(max(len(logs), 1), 1, squeeze=False)[:, 0])
+    colors = [NEW, OLD, BETA_C, REF, DATA]
+    for i, log in enumerate(logs):
+        ax = axes[i]
+        names = sorted({r.name for _, lfs in files for r in lfs[i].regimes if r.tested})
+        h = 0.8 / max(len(files), 1)
+        for j, (label, lfs) in enumerate(files):
+            c = colors[j % len(colors)]
+            regs = [r for r in lfs[i].regimes if r.tested]
+            yy = np.array([names.index(r.name) + h * (j - (len(files) - 1) / 2) for r in regs])
+            bound = np.array([r.bound for r in regs])
+            ax.barh(yy, 2 * bound, left=-bound, height=0.9 * h, color=c, alpha=0.18)
+            ax.errorbar([r.bias for r in regs], yy, xerr=[r.std_error for r in regs], fmt="o",
+                        ms=4, color=c, label=f"{label}: {'PASSED' if lfs[i].passed else 'FAILED'}"
+                        " (bar: +-bound)")  # fmt: skip
+        ax.axvline(0.0, color="black", lw=0.6)
+        ax.set_yticks(np.arange(len(names)), names, fontsize=7)
+        ax.set_xscale("symlog", linthresh=0.01)
+        ax.set_xlabel("mean eq (7) residual (N m), symmetric log scale")
+        ax.set_title(f"{log}: residual per regime", fontsize=9)
+        ax.legend(loc="lower right", fontsize=7)
+        _grid(ax)
+    return png(fig)

@@ -7,14 +7,18 @@ current one, on the same draws and inputs: the paper's eq (21) (two periods,
 then the user lets go for 3 s) and the logged
 ``tau_u`` of each log (its first ``replay_s`` seconds). Every run is checked by
 :func:`calib.validation.criteria.check_run`; the candidate passes when every
-draw on every input passes. The prediction check (held-out fit % of ``theta``)
-is reported beside, for the new and the current plant, not a pass criterion of
-its own: its figure depends on how much the held-out part moves. Figures:
-worst max and overall rms of ``theta_d - theta`` over draws and inputs.
+draw on every input passes. Figures: worst max and overall rms of
+``theta_d - theta`` over draws and inputs.
+
+This simulation shows the controller is safe on plants like the estimate; it
+cannot show that the estimate is the joint's. That is the data gate's
+(:mod:`calib.validation.data_gate`), combined with this result by
+:func:`with_gate`: the file passes when both pass.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 
@@ -27,8 +31,8 @@ from calib.sim.config import SimConfig
 from calib.sim.profiles import eq21, replay
 from calib.sim.simulate import simulate
 from calib.validation.criteria import DEADBAND, PAPER_ERROR, RunCheck, check_run
+from calib.validation.data_gate import GateResult
 from calib.validation.draws import draw_plants
-from calib.validation.prediction import prediction_check
 
 EQ21_S = 4 * np.pi * 2  # s: two periods of eq (21)
 RELEASE_S = 3.0  # s of zero user torque after eq (21): the joint must stop and stay
@@ -41,40 +45,59 @@ def eq21_then_release(t: NDArray[np.float64]) -> NDArray[np.float64]:
 
 @dataclass
 class ValidationResult:
-    """Outcome of :func:`validate`; ``as_dict`` is what the parameter file records."""
+    """Outcome of :func:`validate` (and :func:`with_gate`); ``summary`` is what a file records.
+
+    ``passed``: the closed-loop criteria, and the data gate when one ran
+    (``closed_loop_passed`` and ``data_gate.passed`` separately).
+    """
 
     passed: bool
     max_tracking_error_rad: float
     old_max_tracking_error_rad: float | None
-    fit_percent: float | None
     violations: list[str]
     rms_tracking_error_rad: float
     old_rms_tracking_error_rad: float | None
-    old_fit_percent: float | None
     draws: int
     inputs: list[str]
     per_input: dict[str, dict] = field(default_factory=dict)
     old_violations: list[str] = field(default_factory=list)
-    prediction: list[dict] = field(default_factory=list)
     criterion_rad: float = PAPER_ERROR
+    data_gate: GateResult | None = None
+    closed_loop_passed: bool | None = None
 
     def as_dict(self) -> dict:
         return asdict(self)
 
     def summary(self, max_violations: int | None = None) -> dict:
-        """The figures a parameter file and the ``--json`` output record."""
-        return {
+        """The figures a parameter file and the ``--json`` output record.
+
+        No ``None`` and no empty list (DATA.md's ROS 2 loading rules): a figure
+        that does not apply is left out.
+        """
+        out = {
             "passed": self.passed,
+            "closed_loop_passed": self.passed
+            if self.closed_loop_passed is None
+            else self.closed_loop_passed,
             "max_tracking_error_rad": self.max_tracking_error_rad,
             "old_max_tracking_error_rad": self.old_max_tracking_error_rad,
-            "fit_percent": self.fit_percent,
-            "old_fit_percent": self.old_fit_percent,
             "rms_tracking_error_rad": self.rms_tracking_error_rad,
             "old_rms_tracking_error_rad": self.old_rms_tracking_error_rad,
             "draws": self.draws,
             "inputs": self.inputs,
             "violations": self.violations[:max_violations],
         }
+        if self.data_gate is not None:
+            out["data_gate"] = self.data_gate.summary()
+        return {k: v for k, v in out.items() if v is not None and v != []}
+
+
+def with_gate(v: ValidationResult, gate: GateResult) -> ValidationResult:
+    """``v`` with the data gate's verdict: passes when both pass; gate violations first."""
+    return dataclasses.replace(
+        v, passed=v.passed and gate.passed, violations=gate.violations + v.violations,
+        data_gate=gate, closed_loop_passed=v.passed,
+    )  # fmt: skip
 
 
 def _inputs(logs: Sequence[Run], replay_s: float) -> list[tuple[str, Callable, float]]:
@@ -103,7 +126,7 @@ def validate(candidate: ParameterFile, plant: PlantParams,
             controller believes).
         plant: the plant to simulate (the new estimate, with backlash and
             end-float as measured); drawn from ``cov`` over ``cov_names``.
-        logs: runs whose ``tau_u`` is replayed and that get the prediction check.
+        logs: runs whose ``tau_u`` is replayed.
         current: the file in use now, run on the same draws for comparison.
         draws: number of plants (>= 1); seed: seeds the draws and sensor noise.
         replay_s: seconds of each log replayed.
@@ -152,26 +175,15 @@ def validate(candidate: ParameterFile, plant: PlantParams,
         }
         for name, _, _ in inputs
     }
-    pred = [prediction_check(r, plant, candidate) for r in logs]
-    fits = [p["fit_percent"] for p in pred if p.get("fit_percent") is not None]
-    old_fits = []
-    if current is not None:  # what the current file's plant predicts on the same windows
-        old = [prediction_check(r, current.plant, current) for r in logs]
-        old_fits = [p["fit_percent"] for p in old if p.get("fit_percent") is not None]
-        for p, o in zip(pred, old, strict=True):
-            p["old_fit_percent"] = o.get("fit_percent")
     return ValidationResult(
         passed=not violations["new"],
         max_tracking_error_rad=worst("new"),
         old_max_tracking_error_rad=worst("old") if current is not None else None,
-        fit_percent=float(np.min(fits)) if fits else None,
         violations=violations["new"],
         rms_tracking_error_rad=rms("new"),
         old_rms_tracking_error_rad=rms("old") if current is not None else None,
-        old_fit_percent=float(np.min(old_fits)) if old_fits else None,
         draws=len(plants),
         inputs=[n for n, _, _ in inputs],
         per_input=per_input,
         old_violations=violations.get("old", []),
-        prediction=pred,
     )

@@ -1,0 +1,63 @@
+"""``calib compare``: the data gate's figures of parameter files on logs (thin layer)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from calib.cli.calibrate import EXIT_VALIDATION_FAILED
+from calib.cli.inspect import EXIT_BAD_INPUT
+from calib.cli.jsonout import dumps
+from calib.io.errors import LogError
+from calib.io.load import load_runs
+from calib.model.params import ParameterFileError, load_params
+from calib.validation.data_gate import compare, figures_text
+
+
+def compare_command(
+    logs: Annotated[list[Path], typer.Argument(help="motion logs (CSV, MCAP, rosbag2)")],
+    params: Annotated[list[Path], typer.Option("--params", help="parameter file(s) to compare")],
+    map: Annotated[Path | None, typer.Option("--map", help="mapping file (YAML)")] = None,
+    held_out: Annotated[
+        bool, typer.Option("--held-out", help="only the last 30 % of each segment")
+    ] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
+    plot: Annotated[Path | None, typer.Option("--plot", help="write a PNG of the figures")] = None,
+    all_regimes: Annotated[bool, typer.Option("--all", help="list untested regimes too")] = False,
+) -> None:
+    """Does each file's plant explain the logs? The data gate's figures per file and log.
+
+    Exit 0 when every file passes the gate on every log, 1 when one does not.
+    """
+    try:
+        files = [(str(p), load_params(p, node=None).plant) for p in params]
+        loaded = load_runs(logs, map)
+    except (ParameterFileError, LogError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT) from None
+    if loaded.skipped:
+        typer.echo(f"error: {loaded.skipped[0]}", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT)
+    result = compare(loaded.runs, files, holdout=0.3 if held_out else None)
+    if not any(fc.logs for fc in result):
+        typer.echo("error: no log with a user's torque to compare on", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT)
+    if plot is not None:
+        from calib.report.plots import gate_regimes
+
+        try:
+            plot.write_bytes(gate_regimes([(fc.params, fc.logs) for fc in result]))
+        except OSError as exc:
+            typer.echo(f"error: {plot}: cannot write ({exc})", err=True)
+            raise typer.Exit(EXIT_BAD_INPUT) from None
+    if as_json:
+        typer.echo(dumps({"files": [{**asdict(fc), "passed": fc.passed} for fc in result]}))
+    else:
+        for fc in result:
+            typer.echo(f"{fc.params}: {'PASSED' if fc.passed else 'FAILED'}")
+            typer.echo("\n".join(figures_text(fc.logs, "  ", all_regimes)))
+    if not all(fc.passed for fc in result):
+        raise typer.Exit(EXIT_VALIDATION_FAILED)
