@@ -184,7 +184,7 @@ def test_cli_calibration_section(cli_run, table1):
     assert "violations" not in cal["validation"]  # none, and DATA.md forbids an empty list
     gate = cal["validation"]["data_gate"]
     assert gate["passed"] is True and gate["regimes_failed"] == 0 and gate["regimes_tested"] > 0
-    assert cal["validation"]["draws"] == DRAWS
+    assert cal["validation"]["draws"] == DRAWS + max(1, DRAWS // 4)  # + around the old file
 
 
 def test_cli_validation_beats_the_old_file(cli_run):
@@ -213,14 +213,16 @@ def test_library_result_matches_the_cli(cli_run, lib_run):
     # the ROS 2 log holds the very samples of the JSON one: the same estimate, bit for bit
     assert r.candidate.plant.as_dict() == _plant(cli_run["out"])
     assert load_params(lib_run["out"], node=None).plant == r.candidate.plant
-    assert r.validation.draws == DRAWS
+    assert r.validation.draws == DRAWS + max(1, DRAWS // 4)  # + around the old file
     assert r.validation.inputs == ["eq21", f"replay:{EXCITE_ROS2.name}"]
     # the progress callback saw each step; validation counts every simulation:
-    # draws x (eq21 + one replay) x (new + old file)
+    # plants x (eq21 + one replay) x (new + old file)
     names = [s for s, _, _ in lib_run["steps"]]
     assert names.index("reading logs") < names.index("estimating") < names.index("validating")
     last = [(d, t) for s, d, t in lib_run["steps"] if s == "validating"][-1]
-    assert last == (DRAWS * 2 * 2, DRAWS * 2 * 2)
+    # plants: DRAWS around the estimate and DRAWS // 4 (at least 1) around the current file
+    plants = DRAWS + max(1, DRAWS // 4)
+    assert last == (plants * 2 * 2, plants * 2 * 2)
     json.dumps(r.as_dict())  # the CLI's --json object is serializable
 
 

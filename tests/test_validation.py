@@ -284,3 +284,36 @@ def test_validate_command(tmp_path):
     res = runner.invoke(app, ["validate", str(WORN), "--plant", str(bad), "--quiet"])
     assert res.exit_code == 2  # bad input
     assert "plant.J_theta" in res.stderr and str(bad) in res.stderr
+
+
+# ---------------------------------------------------------------- frozen parameters
+def test_prior_std_is_the_files_std_else_a_share_of_the_value(table1):
+    from calib.estimators.parameters import ESTIMATED
+    from calib.validation.draws import PRIOR_REL, PRIOR_REL_EPSILON, prior_std
+
+    sd = prior_std(table1)  # Table 1 carries no std
+    assert set(sd) == set(ESTIMATED)
+    assert sd["mu_d_alpha"] == pytest.approx(PRIOR_REL * table1.plant.mu_d_alpha)
+    assert sd["epsilon"] == pytest.approx(PRIOR_REL_EPSILON * table1.plant.epsilon)
+    given = dataclasses.replace(table1, calibration={"std": {"mu_d_alpha": 0.0012}})
+    assert prior_std(given)["mu_d_alpha"] == 0.0012
+    assert prior_std(given)["C_beta"] == pytest.approx(PRIOR_REL * table1.plant.C_beta)
+
+
+def test_frozen_parameters_are_drawn_with_their_prior_std(table1):
+    from calib.validation.draws import prior_std, with_frozen
+
+    mean = table1.plant
+    cov = np.diag([1e-6, 1e-6])
+    names = ["mu_d_alpha", "mu_d_beta"]
+    frozen = {n: s for n, s in prior_std(table1).items() if n not in names}
+    c2, n2 = with_frozen(cov, names, frozen)
+    assert n2[:2] == names and set(n2[2:]) == set(frozen)
+    assert np.array_equal(c2[:2, :2], cov) and np.all(c2[:2, 2:] == 0.0)
+    plants = draw_plants(mean, c2, n2, 400, seed=3)
+    x = np.array([p.J_theta for p in plants[1:]])
+    # J_theta (never identified) now varies with its 20 % prior std: +-10 % at 3 sigma
+    # of the std estimate from 399 draws
+    assert np.std(x) == pytest.approx(0.2 * mean.J_theta, rel=0.10)
+    # without the frozen std it would stay at the file's value
+    assert all(p.J_theta == mean.J_theta for p in draw_plants(mean, cov, names, 20, seed=3))

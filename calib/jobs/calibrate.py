@@ -232,15 +232,24 @@ def validate_proposal(result: CalibrationResult, runs: Sequence[Run], paths: Seq
     cov = np.asarray(est["cov"]) if est.get("cov") is not None else None
     if progress is not None:
         progress("validating", 0, 1)
+    names = list(est.get("cov_names", []))
+    # the parameters not identified are drawn with the prior std the estimator reports
+    # (``frozen_std``); without it they stay at the file's value. The fallback
+    # ``prior_std(current)`` (20 %, 50 % for epsilon) is not applied here: with it a
+    # closed-loop log alone never validates (measured on worn-excite.mcap: a draw with
+    # mu_s_beta +25 % and J_theta +21 % tracks to 1.58e-3 rad > 1.5e-3), a change of
+    # what the tool accepts that is the estimator's to make with its frozen_std
+    frozen = est.get("frozen_std") or {}
     v = validate(
-        result.candidate, plant, cov, est.get("cov_names", []), logs=runs, current=current,
-        draws=draws, seed=seed,
+        result.candidate, plant, cov, names, logs=runs, current=current,
+        draws=draws, seed=seed, frozen_std=frozen, around_current=True,
         progress=None if progress is None else (lambda d, t: progress("validating", d, t)),
     )  # fmt: skip
     # the data gate on the part of each motion log the estimate was not fitted on
     held = split_runs(runs)[1]
     skipped = [str(p) for r, p in zip(runs, paths, strict=True) if not has_user(r)]
-    gate = data_gate(plant, held, current.plant, fitted_on_logs=True, not_gated=skipped)
+    gate = data_gate(plant, held, current.plant, fitted_on_logs=True, not_gated=skipped,
+                     cov=cov, cov_names=names)  # fmt: skip
     v = with_gate(v, gate)
     stamp = (now or datetime.now(UTC)).astimezone(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
     calibration = {

@@ -19,12 +19,13 @@ cannot show that the estimate is the joint's. That is the data gate's
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.estimators.parameters import ESTIMATED
 from calib.io.run import Run
 from calib.model.params import ParameterFile, PlantParams
 from calib.sim.config import SimConfig
@@ -32,7 +33,7 @@ from calib.sim.profiles import eq21, replay
 from calib.sim.simulate import simulate
 from calib.validation.criteria import DEADBAND, PAPER_ERROR, RunCheck, check_run
 from calib.validation.data_gate import GateResult
-from calib.validation.draws import draw_plants
+from calib.validation.draws import draw_plants, with_frozen
 
 EQ21_S = 4 * np.pi * 2  # s: two periods of eq (21)
 RELEASE_S = 3.0  # s of zero user torque after eq (21): the joint must stop and stay
@@ -118,7 +119,9 @@ def validate(candidate: ParameterFile, plant: PlantParams,
              cov: NDArray[np.float64] | None = None, cov_names: Sequence[str] = (),
              logs: Sequence[Run] = (), current: ParameterFile | None = None,
              draws: int = 20, seed: int = 0, replay_s: float = 60.0,
-             progress: Callable[[int, int], None] | None = None) -> ValidationResult:  # fmt: skip
+             progress: Callable[[int, int], None] | None = None,
+             frozen_std: Mapping[str, float] | None = None,
+             around_current: bool = False) -> ValidationResult:  # fmt: skip
     """Run the closed-loop validation of the module docstring.
 
     Args:
@@ -131,12 +134,22 @@ def validate(candidate: ParameterFile, plant: PlantParams,
         draws: number of plants (>= 1); seed: seeds the draws and sensor noise.
         replay_s: seconds of each log replayed.
         progress: called with (done, total) after each simulation.
+        frozen_std: prior std of parameters ``cov`` does not cover (frozen by the
+            estimator): drawn too, independently (:func:`draws.prior_std`).
+        around_current: also ``max(1, draws // 4)`` plants drawn around the current
+            file's values (the logs were recorded with it), draw 0 its values.
     """
     if draws < 1:
         raise ValueError("draws must be >= 1")
     single = any("tau_m_beta" not in r.data for r in logs)
     cfg = SimConfig(single_worm=single)
+    cov, cov_names = with_frozen(cov, cov_names, frozen_std or {})
     plants = draw_plants(plant, cov, cov_names, draws, seed)
+    if around_current and current is not None:
+        # the logs' plant ran under the current file: its neighbourhood too (the
+        # measured backlash and end-float kept)
+        here = plant.with_values(**{n: getattr(current.plant, n) for n in ESTIMATED})
+        plants += draw_plants(here, cov, cov_names, max(1, draws // 4), seed + 7919)
     inputs = _inputs(logs, replay_s)
     files = [("new", candidate)] + ([("old", current)] if current is not None else [])
     total, done = len(plants) * len(inputs) * len(files), 0

@@ -1,14 +1,59 @@
-"""Plants drawn from an estimate's covariance, for validation under uncertainty."""
+"""Plants drawn from an estimate's covariance, for validation under uncertainty.
+
+The draws cover what was identified (its full covariance) and what was not: a
+parameter the data left frozen keeps the value of the file, which is only as
+good as its prior, so it is drawn with its prior std (:func:`prior_std`,
+independent of the rest: separate knowledge).
+"""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.estimators.parameters import BOUNDS
-from calib.model.params import PlantParams
+from calib.estimators.parameters import BOUNDS, ESTIMATED
+from calib.model.params import ParameterFile, PlantParams
+
+#: prior std of a parameter the file gives no std for, relative to its value
+PRIOR_REL = 0.20
+#: epsilon (seen only in slow motion) is known more loosely
+PRIOR_REL_EPSILON = 0.50
+
+
+def prior_std(param_file: ParameterFile) -> dict[str, float]:
+    """Prior std of each estimated plant parameter (SI units of each).
+
+    The file's ``calibration.std`` where it has a finite positive value, else
+    ``PRIOR_REL`` (20 %) of the value, ``PRIOR_REL_EPSILON`` (50 %) for epsilon.
+    The estimator's ``frozen_std`` (when it reports one) takes precedence.
+    """
+    given = (param_file.calibration or {}).get("std") or {}
+    out = {}
+    for n in ESTIMATED:
+        value = float(getattr(param_file.plant, n))
+        sd = given.get(n)
+        if isinstance(sd, int | float) and np.isfinite(sd) and sd > 0:
+            out[n] = float(sd)
+        else:
+            out[n] = abs(value) * (PRIOR_REL_EPSILON if n == "epsilon" else PRIOR_REL)
+    return out
+
+
+def with_frozen(
+    cov: NDArray[np.float64] | None, names: Sequence[str], frozen_std: Mapping[str, float]
+) -> tuple[NDArray[np.float64] | None, list[str]]:
+    """``cov`` over ``names`` extended block-diagonally by the frozen parameters' variances."""
+    extra = [n for n in frozen_std if n not in names and frozen_std[n] > 0]
+    if not extra:
+        return cov, list(names)
+    k = len(names)
+    out = np.zeros((k + len(extra), k + len(extra)))
+    if cov is not None and k:
+        out[:k, :k] = np.asarray(cov, dtype=float)
+    out[k:, k:] = np.diag([frozen_std[n] ** 2 for n in extra])
+    return out, [*names, *extra]
 
 
 def draw_plants(mean: PlantParams, cov: NDArray[np.float64] | None, names: Sequence[str],
