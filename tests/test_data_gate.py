@@ -6,10 +6,10 @@ velocity), one with a controller whose details differ (link-encoder velocity at 
 deadband 0.08 N m, follower 0.2 N m). The gate sees the held-out last 30 % (18 s).
 Each wrong file has one error; the errors are those of issue 14. Measured margins
 (benchmarks/bench_gate.py, docs/validation.md): on these two logs (seed 2) the true
-file's largest |bias| is 0.32 / 0.33 of its bound (0.96 on the tightest of six
-logs). mu_d 10 %, dampings x2 / x0.5 and J_alpha 20 % are 2 to 20 times the smallest
-error the gate detects on any of the six (mu_d 0.5 %, dampings x1.1 / x0.9, J_alpha
-5-10 %); epsilon x3 is at the limit (the smallest detected on three of the six logs,
+file's largest |bias| is 0.32 / 0.33 of its bound (0.92 on the tightest of six
+logs). mu_d 10 %, dampings x2 / x0.5 and J_alpha 20 % are 4 to 100 times the smallest
+error the gate detects on any of the six (mu_d <= 0.1 %, dampings x1.1 / x0.9, J_alpha
+2-5 %); epsilon x3 is at the limit (the smallest detected on three of the six logs,
 these two among them: no margin to spare there).
 """
 
@@ -298,3 +298,18 @@ def test_calibrate_does_not_write_a_file_that_fails_the_gate(tmp_path, table1):
     out = tmp_path / "new.yaml"
     write_proposal(r, out)
     assert not out.exists() and "mean residual" in r.message
+
+
+def test_the_candidates_covariance_widens_its_bound(session):
+    """A candidate known to 1 % in mu_d is not refused for a 0.5 % error (2 of its std)."""
+    _, held, truth = session
+    names = ["mu_d_alpha", "mu_d_beta"]
+    cov = np.diag([(0.01 * truth.mu_d_alpha) ** 2, (0.01 * truth.mu_d_beta) ** 2])
+    plain = evaluate(truth, [held])[0]
+    wide = evaluate(truth, [held], cov=cov, cov_names=names)[0]
+    for a, b in zip(plain.regimes, wide.regimes, strict=True):
+        assert a.name == b.name and a.param_std_error == 0.0
+        assert b.param_std_error > 0.0 and b.std_error >= a.std_error
+    off = _mu_d(truth, 1.005)
+    assert not evaluate(off, [held])[0].passed  # the gate sees 0.5 % (docs/validation.md)
+    assert evaluate(off, [held], cov=cov, cov_names=names)[0].passed

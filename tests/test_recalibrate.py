@@ -230,10 +230,15 @@ def test_second_run_processes_nothing_and_a_renamed_log_is_not_reprocessed(five_
 # ------------------------------------------------------------------ real processes
 @pytest.fixture
 def drifted(five_days, tmp_path) -> tuple[Path, Path, Path]:
-    """Days 3 and 4's logs against the day-0 file: an update (and validation) is needed."""
+    """Day 4's log against the day-0 file: an update (and validation) is needed.
+
+    One day: days 3 and 4 together (alpha friction 19 and 25 % up) give a pooled plant
+    that explains neither day, and the data gate refuses it (day 3's held-out part: a
+    -0.25 N m bias, 24 standard errors).
+    """
     logs = tmp_path / "logs"
     logs.mkdir()
-    for d in (3, 4):
+    for d in (4,):
         shutil.copyfile(five_days.logs / f"day{d}.csv.gz", logs / f"day{d}.csv.gz")
     params = tmp_path / "p.yaml"
     shutil.copyfile(WORN, params)

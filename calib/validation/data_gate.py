@@ -13,22 +13,31 @@ fast), and phase (plateau, or a transient speeding up or slowing down, by
 ``|theta_ddot|`` against ``TRANSIENT_ACCEL``). A file whose plant is wrong
 leaves a mean residual in some regime: friction in every regime of its
 direction, damping in proportion to speed, inertia in the transients with the
-sign of the acceleration, the Stribeck curve in the slow band.
+sign of the acceleration, epsilon in the slowest fast samples, mu_s in the slow
+band only.
 
-Per regime the mean residual (the bias) is tested against its standard error,
-computed with the residual's autocorrelation (Newey-West, Bartlett weights up
-to ``hac_lags`` samples of time lag, counting only pairs that lie in the same
-regime; the filter alone correlates the residuals over its 8-sigma width). The
-regime fails when ``|bias| > bound``, ``bound = max(Z * std_error, floor)``:
-``Z = 4`` standard errors (the regimes and logs are tested together: at 4 the
-false alarm rate of the true plant is below 1e-4 per regime), and a floor for
-what the true plant leaves under sensor effects (encoder counts, the current
-loop, torque timing) and a controller the gate does not know: ``FLOOR_ABS`` plus
-``FLOOR_REL`` of the regime's rms torque (docs/validation.md, "Floor", measured
-with ``python -m calib.validation.data_gate --floor``). Regimes with fewer than
-``MIN_SAMPLES`` samples are reported, not tested (a count, not the effective
-sample size: that is the candidate's, and a larger error, scattering more,
-must not make a regime untestable).
+Samples whose filter window holds an encoder stop longer than the speed
+explains (:func:`steady`) are left out: across stick-slip eq (7) of the filtered
+signals does not hold. The Stribeck band is reported, not tested: on closed-loop
+logs its slow sliding stick-slips below an encoder count, where the true plant
+itself leaves tenths of a N m (docs/validation.md, "Stribeck band").
+
+Per regime the bias is the Huber location of the residual (robust to a burst
+where a flank lifted), tested against its standard error computed with the
+residual's autocorrelation (Newey-West, Bartlett weights up to ``HAC_S`` of
+time lag, counting only pairs that lie in the same regime; the filter alone
+correlates the residuals over its 8-sigma width). The regime fails when
+``|bias| > bound``, ``bound = max(Z * std_error, floor)``: ``Z = 4`` standard
+errors (false-alarm rate 6e-5 per regime for Gaussian residuals), and a floor
+for what the true plant leaves under the rig's sensor effects: ``FLOOR_ABS``
+(torque-channel quantization and encoder counts averaged over a regime) plus
+``FLOOR_REL`` of the regime's rms torque (what rigid eq (7) leaves out in
+proportion to load) plus the residual's change under half a period of torque
+timing (:func:`_timing_sensitivity`). Derivation and check:
+docs/validation.md, "Bound" (``python benchmarks/bench_gate.py``). Regimes
+with fewer than ``MIN_SAMPLES`` samples are reported, not tested (a count,
+not the effective sample size: that is the candidate's, and a larger error,
+scattering more, must not make a regime untestable).
 
 Beside the bias, each log's rms residual is reported against the rms residual
 the sensor noise alone predicts (:func:`residual_sigma`): a ratio near 1 says
@@ -143,11 +152,14 @@ class RegimeFigures:
     n: int  # samples
     n_effective: float  # n / (variance inflation by the residual correlation)
     bias: float  # mean residual, N m
-    std_error: float  # of the mean, N m
+    std_error: float  # of the mean, N m: the data's, and the candidate's (param_std_error)
     floor: float  # model-error floor, N m
     bound: float  # max(Z std_error, floor), N m
     tested: bool  # tested against its bound (else reported only; ``why`` says why)
     why: str = ""
+    #: N m: the part of ``std_error`` that the candidate's own covariance gives (a file
+    #: fitted on the other part of the log is known only to its std); 0 without one
+    param_std_error: float = 0.0
 
     @property
     def passed(self) -> bool:
@@ -194,7 +206,8 @@ class GateResult:
     def better_than_current(self) -> bool | None:
         if self.old is None or not self.new:
             return None
-        return _weighted_rms(self.new) < _weighted_rms(self.old)
+        # a tie (the same plant) is not worse
+        return _weighted_rms(self.new) <= _weighted_rms(self.old)
 
     @property
     def violations(self) -> list[str]:
@@ -323,17 +336,21 @@ def _positions(prep: Prepared, runs: Sequence[Run]) -> NDArray[np.int64]:
 
 
 def evaluate(plant: PlantParams, runs: Sequence[Run], names: Sequence[str] | None = None,
-             hac_lags: int | None = None) -> list[LogFigures]:  # fmt: skip
+             hac_lags: int | None = None, cov: NDArray[np.float64] | None = None,
+             cov_names: Sequence[str] = ()) -> list[LogFigures]:  # fmt: skip
     """The gate's figures of ``plant`` on each of ``runs`` (held-out parts, logs with a user).
 
     ``hac_lags``: the Newey-West bandwidth in samples (default: the filter's
     full width, 8 sigma_s, and at least the residual's own correlation length).
+    ``cov`` over ``cov_names``: the plant's own covariance (a candidate fitted on the
+    other part of these logs); its effect on each regime's mean residual is added to
+    the standard error (``RegimeFigures.param_std_error``).
     """
     out = []
     for i, run in enumerate(runs):
         name = names[i] if names is not None else (
             run.source.name if run.source is not None else f"log{i}")  # fmt: skip
-        out.append(_evaluate_one(plant, run, name, hac_lags))
+        out.append(_evaluate_one(plant, run, name, hac_lags, cov, cov_names))
     return out
 
 
@@ -414,7 +431,20 @@ def _timing_sensitivity(tt: dict[str, NDArray], x: Samples, pos: NDArray[np.int6
     return (tt["J_T"] * jerk + tt["C_T"] * a) * TIMING_SHIFT * period
 
 
-def _evaluate_one(plant: PlantParams, run: Run, name: str, hac_lags: int | None) -> LogFigures:
+def _residual_gradient(plant: PlantParams, x: Samples, r: NDArray[np.float64],
+                       names: Sequence[str]) -> NDArray[np.float64]:  # fmt: skip
+    """d residual / d parameter per sample (N m per unit), forward differences."""
+    g = np.zeros((r.size, len(names)))
+    for k, n in enumerate(names):
+        v = float(getattr(plant, n))
+        h = 1e-4 * max(abs(v), 1e-9)
+        g[:, k] = (terms(plant.with_values(**{n: v + h}), x)["residual"] - r) / h
+    return g
+
+
+def _evaluate_one(plant: PlantParams, run: Run, name: str, hac_lags: int | None,
+                  cov: NDArray[np.float64] | None = None,
+                  cov_names: Sequence[str] = ()) -> LogFigures:  # fmt: skip
     prep = prepare_samples([run], plant, **SELECTION)
     ok = steady(run, prep, plant)
     n_stick = int((~ok).sum())
@@ -430,6 +460,7 @@ def _evaluate_one(plant: PlantParams, run: Run, name: str, hac_lags: int | None)
     keys = regime_keys(x, x.single)
     code = (keys["s"] > 0) * 12 + keys["beta"] * 6 + keys["slow"] * 3 + keys["phase"]
     scale = np.abs(tt["rhs"])
+    grad = _residual_gradient(plant, x, r, cov_names) if cov is not None and cov_names else None
     timing = np.abs(_timing_sensitivity(tt, x, pos, run.period))
     regimes = []
     for c in np.unique(code):
@@ -441,6 +472,11 @@ def _evaluate_one(plant: PlantParams, run: Run, name: str, hac_lags: int | None)
             int(c % 3),
         )
         bias, se, n_eff = huber_location(r[k], pos[k], lags)
+        se_p = 0.0
+        if grad is not None:  # the candidate's own uncertainty, through the regime's mean
+            g = grad[k].mean(axis=0)
+            se_p = float(np.sqrt(max(g @ np.asarray(cov) @ g, 0.0)))
+            se = float(np.hypot(se, se_p))
         floor = (FLOOR_ABS + FLOOR_REL * float(np.sqrt(np.mean(scale[k] ** 2)))
                  + float(np.sqrt(np.mean(timing[k] ** 2))))  # fmt: skip
         why = ""
@@ -453,6 +489,7 @@ def _evaluate_one(plant: PlantParams, run: Run, name: str, hac_lags: int | None)
             leader="beta" if beta else "alpha", band="stribeck" if slow else "fast",
             phase=PHASES[phase], n=int(k.sum()), n_effective=n_eff, bias=bias,
             std_error=se, floor=floor, bound=max(Z * se, floor), tested=not why, why=why,
+            param_std_error=se_p,
         ))  # fmt: skip
     # the rms figures over the tested band (the Stribeck band's stick-slip is not a fit)
     fast = ~keys["slow"]
@@ -466,13 +503,15 @@ def _evaluate_one(plant: PlantParams, run: Run, name: str, hac_lags: int | None)
 
 def data_gate(plant: PlantParams, held_out: Sequence[Run],
               current: PlantParams | None = None, fitted_on_logs: bool = False,
-              not_gated: Sequence[str] = ()) -> GateResult:  # fmt: skip
+              not_gated: Sequence[str] = (), cov: NDArray[np.float64] | None = None,
+              cov_names: Sequence[str] = ()) -> GateResult:  # fmt: skip
     """Gate ``plant`` on the held-out runs; ``current`` beside it (see module docstring).
 
     ``fitted_on_logs``: the candidate was fitted on the other part of these logs,
-    so it must also beat ``current``'s weighted rms.
+    so it must also beat ``current``'s weighted rms. ``cov`` over ``cov_names``: the
+    candidate's covariance (:func:`evaluate`); the current file is gated as it is.
     """
-    new = evaluate(plant, held_out)
+    new = evaluate(plant, held_out, cov=cov, cov_names=cov_names)
     old = evaluate(current, held_out) if current is not None else None
     return GateResult(new, old, require_better=fitted_on_logs and current is not None,
                       not_gated=list(not_gated))  # fmt: skip
