@@ -53,6 +53,7 @@ DATA_URI = re.compile(r"data:image/png;base64,([A-Za-z0-9+/=]+)")
 PLOTTED = (
     "model-fit",
     "residuals",
+    "data-gate",
     "stribeck",
     "ekf",
     "backlash",
@@ -351,7 +352,7 @@ def test_missing_sections_are_one_line_notes_without_images(work, tmp_path):
     res = runner.invoke(app, ["report", "--params", str(work["new"]), "--out", str(out)])
     assert res.exit_code == 0, res.output
     page = parse(out.read_text())
-    absent = ("model-fit", "residuals", "ekf", "backlash", "static", "history")
+    absent = ("model-fit", "residuals", "data-gate", "ekf", "backlash", "static", "history")
     for sid in absent:
         sec = page.sections[sid]
         assert not sec["imgs"], sid

@@ -59,6 +59,7 @@ def _assemble(inp: Inputs, now: datetime | None) -> Report:
     builders = [
         ("model-fit", lambda: sec.model_fit_section(inp, fit)),
         ("residuals", lambda: sec.residual_section(inp, fit)),
+        ("data-gate", lambda: sec.data_gate_section(inp)),
         ("stribeck", lambda: sec.stribeck_section(inp, fit)),
         ("ekf", lambda: sec.ekf_section(inp)),
         ("backlash", lambda: sec.backlash_section(inp)),

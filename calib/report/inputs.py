@@ -256,9 +256,17 @@ def verdict(v: dict[str, Any] | None, source: str) -> dict[str, Any]:
         f"{'PASSED' if passed else 'FAILED'} ({source}): max tracking error "
         f"{fmt(v.get('max_tracking_error_rad'), 3)} rad with the new file, "
         f"{fmt(v.get('old_max_tracking_error_rad'), 3)} rad with the previous one "
-        f"(criterion {fmt(crit, 3)} rad); held-out prediction fit "
-        f"{fmt(v.get('fit_percent'), 3)} % (previous {fmt(v.get('old_fit_percent'), 3)} %)"
+        f"(criterion {fmt(crit, 3)} rad)"
     )
+    g = v.get("data_gate") or {}
+    if g:
+        text += (
+            f"; data gate {'PASSED' if g.get('passed') else 'FAILED'} on the held-out data: "
+            f"weighted rms residual {fmt(g.get('weighted_rms'), 3)} "
+            f"(previous file {fmt(g.get('old_weighted_rms'), 3)}), worst regime "
+            f"{g.get('worst_regime', '-')}: bias {fmt(g.get('worst_bias_Nm'), 3)} N m "
+            f"within bound {fmt(g.get('worst_bound_Nm'), 3)}"
+        )
     return {
         "recorded": True,
         "passed": passed,
@@ -269,8 +277,7 @@ def verdict(v: dict[str, Any] | None, source: str) -> dict[str, Any]:
         "rms_tracking_error_rad": v.get("rms_tracking_error_rad"),
         "old_rms_tracking_error_rad": v.get("old_rms_tracking_error_rad"),
         "criterion_rad": crit,
-        "fit_percent": v.get("fit_percent"),
-        "old_fit_percent": v.get("old_fit_percent"),
+        "data_gate": g or None,
         "draws": v.get("draws"),
         "inputs": v.get("inputs"),
         "violations": list(v.get("violations") or [])[:10],

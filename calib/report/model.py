@@ -21,6 +21,7 @@ SECTIONS: tuple[tuple[str, str], ...] = (
     ("parameters", "Parameters"),
     ("model-fit", "Measured vs model"),
     ("residuals", "Residuals"),
+    ("data-gate", "Data gate: residual per regime"),
     ("stribeck", "Stribeck friction"),
     ("ekf", "EKF parameter trajectories"),
     ("backlash", "Backlash"),

@@ -229,6 +229,54 @@ def residual_section(inp: Inputs, fit: EquationFit | str | None) -> Section:
 
 
 # ---------------------------------------------------------------------- Stribeck
+def data_gate_section(inp: Inputs) -> Section:
+    """The data gate's figures of the new and the previous file on the held-out part."""
+    from calib.validation.data_gate import HOLDOUT, compare
+
+    if not inp.runs:
+        return absent("data-gate", "No motion log given (--logs): the data gate not drawn.")
+    files = [("new file", inp.new.plant)]
+    if inp.previous is not None:
+        files.append(("previous file", inp.previous.plant))
+    result = compare(inp.runs, files, holdout=HOLDOUT)
+    if not result[0].logs:
+        return absent("data-gate", "No log with a user's torque: the data gate not drawn.")
+    s = Section("data-gate", TITLES["data-gate"])
+    s.text.append(
+        f"Eq (7) residual of each file on the held-out last {100 * HOLDOUT:.0f} % of each "
+        "segment (never fitted), per regime: the mean residual (bias) must stay within its "
+        "bound, max(4 standard errors, floor) (docs/validation.md)."
+    )
+    for fc in result:
+        for lf in fc.logs:
+            s.text.append(
+                f"{fc.params}, {lf.log}: {'PASSED' if lf.passed else 'FAILED'}; rms residual "
+                f"{fmt(lf.rms_residual, 3)} N m against {fmt(lf.noise_rms, 3)} N m of noise "
+                f"(weighted rms {fmt(lf.weighted_rms, 3)}), "
+                f"{sum(not r.passed for r in lf.regimes)} regime(s) out of bound."
+            )
+    cap = (
+        "Mean eq (7) residual per regime (N m, symmetric log scale) with its standard "
+        "error, and each file's bound as a pale bar, on the held-out part of each log: "
+        + ", ".join(f"{fc.params} {'PASSED' if fc.passed else 'FAILED'}" for fc in result)
+        + "."
+    )
+    s.figures.append(
+        Figure("data-gate", cap, plots.gate_regimes([(fc.params, fc.logs) for fc in result]))
+    )
+    s.numbers["files"] = [
+        {"params": fc.params, "passed": fc.passed,
+         "logs": [{"log": lf.log, "passed": lf.passed, "rms_residual_Nm": lf.rms_residual,
+                   "noise_rms_Nm": lf.noise_rms, "weighted_rms": lf.weighted_rms,
+                   "regimes": [{"name": r.name, "bias_Nm": r.bias, "std_error_Nm": r.std_error,
+                                "bound_Nm": r.bound, "n": r.n, "tested": r.tested,
+                                "passed": r.passed} for r in lf.regimes]}
+                  for lf in fc.logs]}
+        for fc in result
+    ]  # fmt: skip
+    return s
+
+
 def apparent_friction(
     new: PlantParams, fit: EquationFit, worm: str, bins: int = 10, min_count: int = 30
 ) -> list[dict[str, Any]]:
