@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, NoReturn
 
 import numpy as np
 import typer
@@ -21,6 +21,12 @@ from calib.validation.closed_loop import ValidationResult, validate, with_gate
 from calib.validation.data_gate import data_gate, figures_text, has_user
 
 EXIT_VALIDATION_FAILED = 1
+
+
+def bad_input(message: object) -> NoReturn:
+    """One line ``error: ...`` on stderr, exit code 2 (bad input or usage)."""
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(EXIT_BAD_INPUT)
 
 
 def _fmt(x: float | None, unit: str = "") -> str:
@@ -171,11 +177,9 @@ def validate_command(
         cur = load_params(current, node=None) if current is not None else None
         loaded = load_runs(log or [], map)
     except (ParameterFileError, LogError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(EXIT_BAD_INPUT) from None
+        bad_input(exc)
     if loaded.skipped:
-        typer.echo(f"error: {loaded.skipped[0]}", err=True)
-        raise typer.Exit(EXIT_BAD_INPUT)
+        bad_input(loaded.skipped[0])
     if draws < 1:
         typer.echo("error: --draws must be >= 1", err=True)
         raise typer.Exit(EXIT_BAD_INPUT)

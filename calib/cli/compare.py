@@ -8,13 +8,12 @@ from typing import Annotated
 
 import typer
 
-from calib.cli.calibrate import EXIT_VALIDATION_FAILED
-from calib.cli.inspect import EXIT_BAD_INPUT
+from calib.cli.calibrate import EXIT_VALIDATION_FAILED, bad_input
 from calib.cli.jsonout import dumps
 from calib.io.errors import LogError
 from calib.io.load import load_runs
 from calib.model.params import ParameterFileError, load_params
-from calib.validation.data_gate import compare, figures_text
+from calib.validation.data_gate import HOLDOUT, compare, figures_text
 
 
 def compare_command(
@@ -36,23 +35,19 @@ def compare_command(
         files = [(str(p), load_params(p, node=None).plant) for p in params]
         loaded = load_runs(logs, map)
     except (ParameterFileError, LogError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(EXIT_BAD_INPUT) from None
+        bad_input(exc)
     if loaded.skipped:
-        typer.echo(f"error: {loaded.skipped[0]}", err=True)
-        raise typer.Exit(EXIT_BAD_INPUT)
-    result = compare(loaded.runs, files, holdout=0.3 if held_out else None)
+        bad_input(loaded.skipped[0])
+    result = compare(loaded.runs, files, holdout=HOLDOUT if held_out else None)
     if not any(fc.logs for fc in result):
-        typer.echo("error: no log with a user's torque to compare on", err=True)
-        raise typer.Exit(EXIT_BAD_INPUT)
+        bad_input("no log with a user's torque to compare on")
     if plot is not None:
         from calib.report.plots import gate_regimes
 
         try:
             plot.write_bytes(gate_regimes([(fc.params, fc.logs) for fc in result]))
         except OSError as exc:
-            typer.echo(f"error: {plot}: cannot write ({exc})", err=True)
-            raise typer.Exit(EXIT_BAD_INPUT) from None
+            bad_input(f"{plot}: cannot write ({exc})")
     if as_json:
         typer.echo(dumps({"files": [{**asdict(fc), "passed": fc.passed} for fc in result]}))
     else:
