@@ -7,12 +7,19 @@ worn-truth plant, the Table 1 controller, rig sensors), writes it, and times
 ``calib.jobs.calibrate.calibrate`` on it from the Table 1 file (default 20
 validation draws). The time split comes from the progress callback: reading
 (logs loaded and checked), estimating (least squares), validating (the closed-loop
-simulations) and the rest (prediction check, provenance, atomic write). The
+simulations) and the rest (the data gate, provenance, atomic write). The
 numba kernel is warmed up before the clock starts (a 1 s simulation), as a
 long-running tool would have it cached. Each format is timed ``--repeats`` times
 (the machine is shared: the best run is the tool's time, the spread is the
 machine's); the table gives the best run's split. Target: 30 s or less.
 Results go to benchmarks/RESULTS.md; every random number is seeded.
+
+    python benchmarks/bench_calibrate.py --gate [--repeats 3]
+
+times only what the data gate adds to ``calibrate`` on the same 10-minute log (the
+split into fit and held-out parts, the gate of the candidate and of the current
+file on the held-out 30 %), best of ``--repeats``; own section of RESULTS.md.
+Target: 15 s or less.
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import numpy as np
 from _results import write_section
 
 from calib.io import write_run
@@ -42,7 +50,8 @@ TARGET_S = 30.0
 #: format -> (file name, write_run format)
 FORMATS = {"mcap": ("log.mcap", "json"), "ros2": ("log-ros2.mcap", "ros2"),
            "csv": ("log.csv.gz", None)}  # fmt: skip
-SPLIT = ("reading", "estimating", "validating", "prediction check + write")
+SPLIT = ("reading", "estimating", "validating", "data gate + write")
+GATE_TARGET_S = 15.0
 
 
 def run_one(log: Path, out: Path, draws: int) -> tuple[CalibrationResult, float, dict, float]:
@@ -101,11 +110,51 @@ def _loadavg() -> str:
         return "?"
 
 
+def gate_only(sim_run, truth: PlantParams, table1: PlantParams, repeats: int, load0: str) -> None:
+    """Time what the data gate adds to calibrate (module docstring, ``--gate``)."""
+    from calib.io import read_run
+    from calib.validation.data_gate import data_gate, split_runs
+
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "log.mcap"
+        write_run(sim_run, log, "json")
+        run = read_run(log)
+    # the candidate's covariance as calibrate passes it (here 1 % on what LS identifies):
+    # its cost is one more eq (7) evaluation per parameter
+    names = ["mu_d_alpha", "mu_d_beta", "J_alpha", "J_beta", "C_alpha", "C_beta"]
+    cov = np.diag([(0.01 * getattr(truth, n)) ** 2 for n in names])
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        held = split_runs([run])[1]
+        g = data_gate(truth, held, table1, fitted_on_logs=True, cov=cov, cov_names=names)
+        times.append(time.perf_counter() - t0)
+    best = min(times)
+    s = g.summary()
+    body = f"""
+`python benchmarks/bench_calibrate.py --gate`: what the data gate adds to `calibrate` on
+the 10-minute log above (excitation seed {PROFILE_SEED}, noise seed {NOISE_SEED}, worn truth
+as the candidate, Table 1 as the current file): the split into fit and held-out parts and
+the gate of both files on the held-out 30 % ({s["samples"]} gated samples, the differentiator,
+eq (7), regimes and Newey-West per file, the candidate's covariance over 6 parameters).
+Best of {repeats} runs; 1-minute load average {load0} at the start, {_loadavg()} at the
+end (2 cores, shared). Target: 15 s or less.
+
+| runs s | best s | under target | gate passed | weighted rms new | old |
+| --- | --- | --- | --- | --- | --- |
+| {", ".join(f"{x:.2f}" for x in times)} | {best:.2f} | {"yes" if best <= GATE_TARGET_S else "NO"} \
+| {g.passed} | {s["weighted_rms"]:.2f} | {s["old_weighted_rms"]:.1f} |
+"""
+    print(body)
+    write_section("Data gate in calibrate (bench_calibrate.py --gate)", body)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--draws", type=int, default=20)
     ap.add_argument("--formats", default="mcap,csv")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--gate", action="store_true", help="time the data gate only")
     args = ap.parse_args()
     load0 = _loadavg()
     truth = load_params(WORN)
@@ -116,6 +165,9 @@ def main() -> None:
                    seed=NOISE_SEED)  # fmt: skip
     t_sim = time.perf_counter() - t
     print(f"simulated {DURATION_S:.0f} s in {t_sim:.1f} s ({len(sim.run.data)} samples)")
+    if args.gate:
+        gate_only(sim.run, truth.plant, table1.plant, args.repeats, load0)
+        return
     rows: list[str] = []
     results: dict[str, CalibrationResult] = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -140,7 +192,8 @@ def main() -> None:
         vrows.append(f"| {fmt} | {'yes' if v.passed else 'NO'} "
                      f"| {v.max_tracking_error_rad:.3g} | {v.old_max_tracking_error_rad:.3g} "
                      f"| {v.rms_tracking_error_rad:.3g} | {v.old_rms_tracking_error_rad:.3g} "
-                     f"| {v.fit_percent:.1f} | {v.old_fit_percent:.0f} |")  # fmt: skip
+                     f"| {v.data_gate.summary()['weighted_rms']:.2f} "
+                     f"| {v.data_gate.summary()['old_weighted_rms']:.1f} |")  # fmt: skip
     fmts = list(results)
     head = " | ".join(f"{f} estimate | std | error % | {f}: state" for f in fmts)
     body = f"""
@@ -148,9 +201,10 @@ def main() -> None:
 10-minute 600 Hz log of the worn joint (excitation profile seed {PROFILE_SEED}, sensor noise seed
 {NOISE_SEED}, worn-truth plant, Table 1 controller; simulated in {t_sim:.1f} s, not counted),
 from the Table 1 file: reading, least squares, validation with {args.draws} plant draws on
-eq (21) and the first 60 s of the log replayed, new and old file
-({4 * args.draws} closed-loop simulations), prediction check, atomic write. Numba kernel
-warmed up before. Split (s) of the best of {args.repeats} runs, from the progress callback.
+eq (21) and the first 60 s of the log replayed, new and old file, plus a quarter as many
+draws around the old file ({4 * (args.draws + max(1, args.draws // 4))} closed-loop
+simulations), data gate, atomic write. Numba kernel warmed up before. Split (s) of the
+best of {args.repeats} runs, from the progress callback.
 The machine is shared with other jobs: the spread between runs is theirs; CPU s is the
 process time of the best run (all threads), for comparison with its wall time.
 1-minute load average {load0} at the start, {_loadavg()} at the end (2 cores).
@@ -168,7 +222,7 @@ Truth vs estimate per log format (the same samples; std as reported by the estim
 
 Validation (criterion 1.5e-3 rad; a link-encoder count is 3.1e-4 rad):
 
-| log | passed | max tracking new | old | rms new | old | prediction fit % new | old |
+| log | passed | max tracking new | old | rms new | old | gate weighted rms new | old |
 | --- | --- | --- | --- | --- | --- | --- | --- |
 {chr(10).join(vrows)}
 """
