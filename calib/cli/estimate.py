@@ -54,7 +54,7 @@ def estimate_command(
     if not loaded.runs:
         raise typer.Exit(EXIT_BAD_INPUT)
     try:
-        std0 = prior_std(plant.as_dict(), prior_file.calibration.get("std"))
+        std0 = prior_std(prior_file)
         result = estimate(loaded.runs, plant, estimator, std0)
     except ValueError as exc:
         typer.echo(f"error: {exc}", err=True)

@@ -14,7 +14,7 @@ from calib.estimators.parameters import ESTIMATED
 from calib.estimators.parameters import prior_std as default_prior_std
 from calib.estimators.runup import CONTEXT_REL, RunupEstimator
 from calib.io.run import Run
-from calib.model.params import PlantParams
+from calib.model.params import ParameterFile, PlantParams
 
 ESTIMATORS = ("ls", "ekf", "both")
 
@@ -38,7 +38,7 @@ def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls",
     """
     if estimator not in ESTIMATORS:
         raise ValueError(f"estimator must be one of {', '.join(ESTIMATORS)}, not {estimator!r}")
-    prior_std = prior_std or default_prior_std(prior.as_dict())
+    prior_std = prior_std or default_prior_std(ParameterFile(plant=prior))
     out: dict[str, Any] = {
         "params": {n: float(getattr(prior, n)) for n in ESTIMATED},
         "std": dict.fromkeys(ESTIMATED),

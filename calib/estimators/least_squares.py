@@ -42,7 +42,7 @@ from calib.estimators.parameters import prior_std as default_prior_std
 from calib.estimators.quantization import coarsen
 from calib.estimators.sliding import WINDOW_S, stick_slip
 from calib.io.run import Run
-from calib.model.params import PlantParams
+from calib.model.params import ParameterFile, PlantParams
 
 ACF_LAGS = 25  # lags (in used samples) of the residual correlation diagnostics
 
@@ -77,6 +77,10 @@ class _Prepared:
     def take(self, mask: NDArray[np.bool_]) -> _Prepared:
         return _Prepared(self.samples.take(mask), self.sigma_u, self.sigma_m, self.sigma_v,
                          self.sigma_a, self.run_index[mask], self.t[mask])  # fmt: skip
+
+
+#: the public name of the prepared samples (:func:`prepare_samples`)
+Prepared = _Prepared
 
 
 def flank_lost(run: Run, plant: PlantParams, counts: float = 3.0) -> NDArray[np.bool_] | None:
@@ -273,14 +277,7 @@ class LeastSquaresEstimator:
         return prior.with_values(**values)
 
     def _sigma(self, p: PlantParams, prep: _Prepared, tt: dict[str, NDArray]) -> NDArray:
-        var = (
-            prep.sigma_u**2
-            + (tt["k_a"] * prep.sigma_m) ** 2
-            + (tt["k_b"] * prep.sigma_m) ** 2
-            + (tt["J_T"] * prep.sigma_a) ** 2
-            + (tt["C_T"] * prep.sigma_v) ** 2
-        )
-        return np.sqrt(var)
+        return residual_sigma(prep, tt)
 
     # ------------------------------------------------------------------ fit
     def fit(self, runs: Sequence[Run], prior: PlantParams,
@@ -291,7 +288,7 @@ class LeastSquaresEstimator:
         ``parameters.prior_std`` of the prior alone). The parameters left frozen
         carry it into the others' covariance (``_consider``).
         """
-        self.prior_std_ = prior_std or default_prior_std(prior.as_dict())
+        self.prior_std_ = prior_std or default_prior_std(ParameterFile(plant=prior))
         # small dense problems (12 000 x 10): BLAS threads only contend; on a loaded
         # 2-core machine two threads took 22-51 s, one 2 s (benchmarks/RESULTS.md)
         with threadpool_limits(limits=1, user_api="blas"):
@@ -648,6 +645,34 @@ class LeastSquaresEstimator:
                 "cost": float(sol.cost),
             },
         }
+
+
+def prepare_samples(runs: Sequence[Run], plant: PlantParams, **settings: Any) -> _Prepared:
+    """The samples the least-squares fit uses, and their noise levels (public).
+
+    Exactly what ``LeastSquaresEstimator(**settings)`` selects from ``runs``
+    (filtered torques and angle derivatives per segment; moving, away from stops
+    and reversals, both worms on their flanks; every ``decimate``-th sample) with
+    the channels' white-noise std through the filters (N m, rad/s, rad/s^2).
+    ``settings``: the estimator's fields (``sigma_s``, ``decimate``,
+    ``max_samples_per_run``, ``min_speed``, ``stop_guard_s``, ``timing_shift``).
+    """
+    return LeastSquaresEstimator(**settings)._prepare(runs, plant)
+
+
+def residual_sigma(prep: _Prepared, tt: dict[str, NDArray]) -> NDArray:
+    """Predicted std (N m) of eq (7)'s residual per sample: sensor noise through eq (7).
+
+    ``tt`` is :func:`calib.estimators.equation.terms` at ``prep.samples``.
+    """
+    var = (
+        prep.sigma_u**2
+        + (tt["k_a"] * prep.sigma_m) ** 2
+        + (tt["k_b"] * prep.sigma_m) ** 2
+        + (tt["J_T"] * prep.sigma_a) ** 2
+        + (tt["C_T"] * prep.sigma_v) ** 2
+    )
+    return np.sqrt(var)
 
 
 #: smallest singular value of the column-normalised Jacobian, relative to the largest,

@@ -1,6 +1,8 @@
-"""Estimated parameters: their names and physical bounds."""
+"""Estimated parameters: their names, physical bounds and prior uncertainty."""
 
 from __future__ import annotations
+
+from calib.model.params import ParameterFile
 
 #: the plant keys the estimators may change; geometry (r_*, gamma) is known and fixed
 ESTIMATED: tuple[str, ...] = (
@@ -60,18 +62,16 @@ MAX_REL_STD: dict[str, float] = {"C_alpha": 0.05, "C_beta": 0.05}
 PRIOR_REL: dict[str, float] = {n: 0.20 for n in ESTIMATED} | {"epsilon": 0.50}
 
 
-def prior_std(values: dict[str, float], calibration_std: dict | None = None) -> dict[str, float]:
-    """Std of each ``ESTIMATED`` parameter before the data: the file's, else ``PRIOR_REL``.
+def prior_std(param_file: ParameterFile) -> dict[str, float]:
+    """Std of each ``ESTIMATED`` plant parameter before the data (SI units of each).
 
-    Args:
-        values: the prior's values (plant keys, SI).
-        calibration_std: the input file's ``calibration.std`` (plant key -> std, SI),
-            if any; entries that are not positive finite numbers are ignored.
+    The file's ``calibration.std`` where it has a positive finite number, else
+    ``PRIOR_REL`` of the value (20 %, 50 % for epsilon).
     """
-    given = calibration_std or {}
+    given = (param_file.calibration or {}).get("std") or {}
     out = {}
     for n in ESTIMATED:
-        s = given.get(n)
+        s = given.get(n) if isinstance(given, dict) else None
         ok = isinstance(s, int | float) and not isinstance(s, bool) and 0 < s < float("inf")
-        out[n] = float(s) if ok else PRIOR_REL[n] * abs(float(values[n]))
+        out[n] = float(s) if ok else PRIOR_REL[n] * abs(float(getattr(param_file.plant, n)))
     return out
