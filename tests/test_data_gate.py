@@ -197,20 +197,28 @@ def test_a_file_with_one_error_is_rejected(session, kind):
     assert result.better_than_current is False
 
 
-def test_mu_s_is_reported_not_gated_on_stick_slip_logs(session):
-    """Closed-loop slow sliding stick-slips (MODEL.md): the Stribeck band is not tested.
-
-    The true plant itself leaves tenths of a N m there; a mu_s error of 20 % only acts
-    there, so on these logs the gate cannot see it (docs/validation.md, 'Stribeck band').
-    """
-    _, held, truth = session
+def test_mu_s_is_gated_where_slow_sliding_is_steady(table1):
+    """mu_s acts in the Stribeck band only. Where slow sliding is steady (worm encoders
+    in the position loop) the band is tested and mu_s +-20 % is rejected there, while
+    the true file passes; where it stick-slips (the link encoder in the loop) those
+    windows are left out and the band has too few samples to test."""
+    case = Mismatch(name="steady")
+    res = operation_log(case, table1, 1, 60.0)  # seed 1: steady slow plateaus held out
+    held = split_holdout(res.run)[1]
+    truth = case.truth(table1.plant)
+    lf = evaluate(truth, [held])[0]
+    slow = [r for r in lf.regimes if r.band == "stribeck" and r.tested]
+    assert slow and lf.passed, [r for r in lf.failed]
     for f in (1.2, 0.8):
         p = truth.with_values(mu_s_alpha=max(truth.mu_s_alpha * f, truth.mu_d_alpha),
                               mu_s_beta=max(truth.mu_s_beta * f, truth.mu_d_beta))  # fmt: skip
-        lf = evaluate(p, [held])[0]
-        slow = [r for r in lf.regimes if r.band == "stribeck"]
-        assert all(not r.tested and "Stribeck" in r.why for r in slow)
-        assert all(r.tested or r.band == "stribeck" or "effective" in r.why for r in lf.regimes)
+        bad = evaluate(p, [held])[0]
+        assert not bad.passed
+        assert any(r.band == "stribeck" for r in bad.failed)
+    stick = operation_log(Mismatch(name="stick-slip", position_source="link"), table1, 1, 60.0)
+    lf = evaluate(truth, [split_holdout(stick.run)[1]])[0]
+    assert lf.stick_slip_samples > 0
+    assert lf.passed
 
 
 def test_the_stale_table1_file_is_rejected_on_a_worn_log(table1):

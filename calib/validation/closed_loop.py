@@ -19,6 +19,7 @@ cannot show that the estimate is the joint's. That is the data gate's
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 
@@ -62,6 +63,9 @@ class ValidationResult:
     inputs: list[str]
     per_input: dict[str, dict] = field(default_factory=dict)
     old_violations: list[str] = field(default_factory=list)
+    #: the candidate's violations on a drawn plant (not draw 0) where the current file
+    #: fails the same criteria at least as badly: reported, not held against the update
+    shared_violations: list[str] = field(default_factory=list)
     criterion_rad: float = PAPER_ERROR
     data_gate: GateResult | None = None
     closed_loop_passed: bool | None = None
@@ -87,6 +91,7 @@ class ValidationResult:
             "draws": self.draws,
             "inputs": self.inputs,
             "violations": self.violations[:max_violations],
+            "shared_with_current": self.shared_violations[:max_violations],
         }
         if self.data_gate is not None:
             out["data_gate"] = self.data_gate.summary()
@@ -156,16 +161,25 @@ def validate(candidate: ParameterFile, plant: PlantParams,
     checks: dict[str, dict[str, list[RunCheck]]] = {f: {n: [] for n, _, _ in inputs}
                                                      for f, _ in files}  # fmt: skip
     violations: dict[str, list[str]] = {f: [] for f, _ in files}
+    shared: list[str] = []
     for k, p in enumerate(plants):
+        run: dict[str, list[RunCheck]] = {tag: [] for tag, _ in files}
+        lines: dict[str, list[str]] = {tag: [] for tag, _ in files}
         for name, profile, duration in inputs:
             for tag, pf in files:
                 res = simulate(p, pf, profile, duration, cfg, seed=seed + 1000 * k + 1)
                 c = check_run(res, pf.controller.torque_limit)
                 checks[tag][name].append(c)
-                violations[tag] += [f"draw {k}, {name}: {v}" for v in c.violations]
+                run[tag].append(c)
+                lines[tag] += [f"draw {k}, {name}: {v}" for v in c.violations]
                 done += 1
                 if progress is not None:
                     progress(done, total)
+        for tag in lines:
+            if tag == "new" and k > 0 and not_worse(run["new"], run.get("old")):
+                shared += lines[tag]
+            else:
+                violations[tag] += lines[tag]
 
     def worst(tag: str) -> float:
         return max(c.max_tracking_error_rad for cs in checks[tag].values() for c in cs)
@@ -199,4 +213,29 @@ def validate(candidate: ParameterFile, plant: PlantParams,
         inputs=[n for n, _, _ in inputs],
         per_input=per_input,
         old_violations=violations.get("old", []),
+        shared_violations=shared,
     )
+
+
+def _kinds(checks: Sequence[RunCheck]) -> set[str]:
+    """The criteria the runs violated (their messages without their numbers)."""
+    return {re.sub(r"[-+0-9.e]+", "#", v.split(" at t =")[0]) for c in checks
+            for v in c.violations}  # fmt: skip
+
+
+def not_worse(new: Sequence[RunCheck], old: Sequence[RunCheck] | None) -> bool:
+    """On a drawn plant the current file fails too, the same criteria, at least as badly.
+
+    ``new``, ``old``: the two files' runs on one drawn plant, every input. A draw
+    varies what the data did not pin down (the frozen parameters at their prior
+    std) as well as what they did; the update changes only the latter. Where the
+    file in use already fails on that plant, refusing the update removes no risk:
+    the candidate's violations there are reported (``shared_violations``) and not
+    counted, provided it violates no criterion the current file does not and its
+    worst tracking error is no larger. Draw 0, the estimate itself, is always
+    judged on its own (docs/validation.md, "Safety draws").
+    """
+    if not old or all(c.passed for c in new):
+        return False
+    worst = max(c.max_tracking_error_rad for c in new)
+    return _kinds(new) <= _kinds(old) and worst <= max(c.max_tracking_error_rad for c in old)

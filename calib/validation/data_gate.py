@@ -16,11 +16,11 @@ direction, damping in proportion to speed, inertia in the transients with the
 sign of the acceleration, epsilon in the slowest fast samples, mu_s in the slow
 band only.
 
-Samples whose filter window holds an encoder stop longer than the speed
-explains (:func:`steady`) are left out: across stick-slip eq (7) of the filtered
-signals does not hold. The Stribeck band is reported, not tested: on closed-loop
-logs its slow sliding stick-slips below an encoder count, where the true plant
-itself leaves tenths of a N m (docs/validation.md, "Stribeck band").
+The 0.25 s windows whose encoders show stick-slip are left out by that
+selection (:mod:`calib.estimators.sliding`): across stick-slip eq (7) of the
+filtered signals does not hold. In steady slow sliding it does, to the filter's
+averaging of the curved ``mu(v)``: the Stribeck band is tested with a floor
+``STRIBECK_FLOOR`` times the fast band's (docs/validation.md, "Stribeck band").
 
 Per regime the bias is the Huber location of the residual (robust to a burst
 where a flank lifted), tested against its standard error computed with the
@@ -54,7 +54,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import maximum_filter1d
 
 from calib.estimators.equation import Samples, terms
 from calib.estimators.least_squares import (
@@ -63,6 +62,7 @@ from calib.estimators.least_squares import (
     prepare_samples,
     residual_sigma,
 )
+from calib.estimators.sliding import stick_slip
 from calib.io.run import Run
 from calib.model.params import PlantParams
 from calib.validation.criteria import DEADBAND
@@ -75,16 +75,15 @@ MIN_SPEED = 0.001  # rad/s: slowest sample the gate uses (the fit's is 0.004)
 Z = 4.0  # statistical level, standard errors
 FLOOR_ABS = 0.002  # N m: model-error floor, absolute part
 FLOOR_REL = 0.01  # model-error floor, relative to the regime's rms torque
-STICK_RATIO = 3.0  # still stretch, in expected count intervals, that is a stick
 HUBER_C = 3.0  # Huber's constant, in robust scales of the regime's residual
 MIN_SAMPLES = 150  # samples (0.25 s at 600 Hz, one HAC bandwidth) to test a regime
 SIGMA_S = 0.03  # s: the differentiator's width (the fit's)
 HAC_S = 0.5  # s: Newey-West bandwidth (a demand ramp lasts 0.4 s; the filter alone 0.24 s)
-#: why the Stribeck band is reported and not tested (docs/validation.md, "Stribeck band")
-STRIBECK_WHY = (
-    "Stribeck band: closed-loop slow sliding stick-slips below an encoder count, where eq (7) "
-    "does not hold (the true plant leaves 0.07 to 3 N m here); reported only"
-)
+#: the Stribeck band's floor, in multiples of the fast band's: the smoothed balance
+#: averages mu(v) over the filter's window, where mu is curved; the true plant reaches
+#: 0.86 to 1.02 of the fast band's floor there (calib.sim.mismatch logs with steady
+#: slow sliding, 4 cells), wrong files 14 to 43 times (docs/validation.md)
+STRIBECK_FLOOR = 2.0
 
 #: the settings of the fit's sample selection the gate uses (all samples, no cap)
 SELECTION = {"sigma_s": SIGMA_S, "decimate": 1, "max_samples_per_run": 0, "min_speed": MIN_SPEED}
@@ -181,7 +180,7 @@ class LogFigures:
     rms_residual: float  # N m, over the fast band (the tested samples)
     noise_rms: float  # N m: the rms residual the sensor noise alone predicts there
     weighted_rms: float  # rms of residual / predicted std there (1 = noise only)
-    stick_slip_samples: int = 0  # left out: not steady sliding (:func:`steady`)
+    stick_slip_samples: int = 0  # left out: in stick-slip windows (estimators.sliding)
 
     @property
     def passed(self) -> bool:
@@ -354,37 +353,6 @@ def evaluate(plant: PlantParams, runs: Sequence[Run], names: Sequence[str] | Non
     return out
 
 
-def steady(run: Run, prep: Prepared, plant: PlantParams) -> NDArray[np.bool_]:
-    """Samples in steady sliding: no stop of the encoder longer than the speed explains.
-
-    At link speed ``v`` one encoder count of resolution ``q`` (rad at the link)
-    takes ``q / |v|``; in stick-slip the encoder stands still for many times that
-    while the filtered speed stays up. A sample is steady when no still stretch
-    of the finest single encoder within the filter's window (+-4 sigma) lasts
-    longer than ``STICK_RATIO * (q / |v| + 2 periods)``. Equation error across
-    stick-slip is meaningless (friction is not ``mu(v)`` of the mean speed): the
-    gate uses steady samples only, and reports how many it left out.
-    """
-    d = run.data
-    ch = "phi_alpha" if "phi_alpha" in d else "theta"
-    x = d[ch].to_numpy()
-    t = d["t"].to_numpy()
-    dt = run.period
-    steps = np.abs(np.diff(x))
-    steps = steps[steps > 0]
-    if not steps.size:
-        return np.zeros(prep.t.size, dtype=bool)
-    q = float(np.min(steps)) / (plant.N if ch == "phi_alpha" else 1.0)
-    change = np.r_[True, np.diff(x) != 0]
-    stretch = np.cumsum(change)
-    still_s = np.bincount(stretch)[stretch] * dt  # length of each sample's still stretch
-    half = int(np.ceil(4 * SIGMA_S / dt))
-    longest = maximum_filter1d(still_s, 2 * half + 1)
-    k = np.clip(np.round((prep.t - t[0]) / dt).astype(np.int64), 0, t.size - 1)
-    expect = q / np.abs(prep.samples.theta_dot) + 2 * dt
-    return longest[k] <= STICK_RATIO * expect
-
-
 def huber_location(r: NDArray[np.float64], pos: NDArray[np.int64], lags: int,
                    c: float = HUBER_C) -> tuple[float, float, float]:  # fmt: skip
     """Huber M-estimate of the mean residual, its HAC standard error, effective n.
@@ -446,9 +414,8 @@ def _evaluate_one(plant: PlantParams, run: Run, name: str, hac_lags: int | None,
                   cov: NDArray[np.float64] | None = None,
                   cov_names: Sequence[str] = ()) -> LogFigures:  # fmt: skip
     prep = prepare_samples([run], plant, **SELECTION)
-    ok = steady(run, prep, plant)
-    n_stick = int((~ok).sum())
-    prep = prep.take(ok)
+    check = stick_slip(run, plant.N, plant.N_beta)
+    n_stick = int(check.stick_slip.sum())  # samples of the log in stick-slip windows
     x = prep.samples
     if len(x) == 0:
         return LogFigures(name, 0, [], float("nan"), float("nan"), float("nan"), n_stick)
@@ -479,10 +446,10 @@ def _evaluate_one(plant: PlantParams, run: Run, name: str, hac_lags: int | None,
             se = float(np.hypot(se, se_p))
         floor = (FLOOR_ABS + FLOOR_REL * float(np.sqrt(np.mean(scale[k] ** 2)))
                  + float(np.sqrt(np.mean(timing[k] ** 2))))  # fmt: skip
+        if slow:  # only steady sliding is left here: stick-slip windows were dropped
+            floor *= STRIBECK_FLOOR
         why = ""
-        if slow:
-            why = STRIBECK_WHY
-        elif int(k.sum()) < MIN_SAMPLES:
+        if int(k.sum()) < MIN_SAMPLES:
             why = f"{int(k.sum())} samples < {MIN_SAMPLES}"
         regimes.append(RegimeFigures(
             name=_regime_name(s, beta, slow, phase), direction=s,
@@ -491,9 +458,7 @@ def _evaluate_one(plant: PlantParams, run: Run, name: str, hac_lags: int | None,
             std_error=se, floor=floor, bound=max(Z * se, floor), tested=not why, why=why,
             param_std_error=se_p,
         ))  # fmt: skip
-    # the rms figures over the tested band (the Stribeck band's stick-slip is not a fit)
-    fast = ~keys["slow"]
-    rf, sf = (r[fast], sig[fast]) if fast.any() else (r, sig)
+    rf, sf = r, sig
     return LogFigures(
         log=name, n=len(x), regimes=regimes,
         rms_residual=float(np.sqrt(np.mean(rf**2))), noise_rms=float(np.sqrt(np.mean(sf**2))),
