@@ -42,7 +42,10 @@ def make_run(channels: list[str] = DUAL, seed: int = 7, n: int = N) -> Run:
     data = {"t": ns_grid_times(n)}
     for name in channels:
         data[name] = rng.normal(scale=0.5, size=n) * 10.0 ** rng.integers(-6, 3, size=n)
-    return Run(data=pd.DataFrame(data), metadata=dict(METADATA))
+    metadata = dict(METADATA)
+    if "tau_m_beta" not in channels:  # a dual-worm log without beta is bad input (issue 15)
+        metadata["rig"] = "single-worm"
+    return Run(data=pd.DataFrame(data), metadata=metadata)
 
 
 def bits(a: pd.Series | np.ndarray) -> np.ndarray:
@@ -244,7 +247,7 @@ def test_csv_text_layout(tmp_path: Path) -> None:
     path = tmp_path / "run.csv"
     write_csv(make_run(SINGLE, n=3), path)
     lines = path.read_text().splitlines()
-    assert lines[:4] == [f"# {k}: {v}" for k, v in METADATA.items()]
+    assert lines[:4] == [f"# {k}: {v}" for k, v in {**METADATA, "rig": "single-worm"}.items()]
     assert lines[4] == "t," + ",".join(SINGLE)
     assert len(lines) == 4 + 1 + 3
 

@@ -10,6 +10,7 @@ import typer
 
 from calib.cli.inspect import EXIT_BAD_INPUT
 from calib.cli.jsonout import dumps
+from calib.cli.logopts import TimeOpt, mapping_for
 from calib.cli.progress import progress_bar
 from calib.cli.simulate import DEFAULT_PARAMS
 from calib.estimators.api import ESTIMATORS
@@ -77,6 +78,7 @@ def calibrate_command(
     force: Annotated[bool, typer.Option(help="write even if validation fails")] = False,
     seed: Annotated[int, typer.Option(help="seed of draws and sensor noise")] = 0,
     quiet: Annotated[bool, typer.Option("--quiet", help="no progress bars")] = False,
+    time: TimeOpt = None,
 ) -> None:
     """Estimate, validate in closed loop, and write an updated parameter file."""
     if estimator not in ESTIMATORS:
@@ -85,6 +87,7 @@ def calibrate_command(
     if draws < 1:
         typer.echo("error: --draws must be >= 1", err=True)
         raise typer.Exit(EXIT_BAD_INPUT)
+    map = mapping_for(map, time)  # type: ignore[assignment]
     try:
         with progress_bar(quiet) as bar:
             r = calibrate(logs, out, params, map, estimator, backlash, static, draws, seed,

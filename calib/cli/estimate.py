@@ -9,11 +9,13 @@ import typer
 
 from calib.cli.inspect import EXIT_BAD_INPUT, EXIT_SOME_SKIPPED
 from calib.cli.jsonout import dumps
+from calib.cli.logopts import TimeOpt
 from calib.cli.simulate import DEFAULT_PARAMS
 from calib.estimators.api import ESTIMATORS, estimate
 from calib.estimators.parameters import prior_std
 from calib.io.errors import LogError
 from calib.io.load import load_runs
+from calib.io.mapping import with_time
 from calib.model.params import ParameterFileError, load_params
 
 
@@ -37,6 +39,7 @@ def estimate_command(
     prior: Annotated[Path, typer.Option(help="prior parameter file")] = DEFAULT_PARAMS,
     estimator: Annotated[str, typer.Option(help="ls, ekf or both")] = "ls",
     as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
+    time: TimeOpt = None,
 ) -> None:
     """Estimate friction, inertia and damping with std, identified flags and diagnostics."""
     if estimator not in ESTIMATORS:
@@ -45,7 +48,7 @@ def estimate_command(
     try:
         prior_file = load_params(prior, node=None)
         plant = prior_file.plant
-        loaded = load_runs(logs, map)
+        loaded = load_runs(logs, with_time(map, time))
     except (ParameterFileError, LogError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(EXIT_BAD_INPUT) from None

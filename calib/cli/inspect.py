@@ -8,15 +8,17 @@ from typing import Annotated, Any
 import typer
 
 from calib.cli.jsonout import dumps
+from calib.cli.logopts import TimeOpt
 from calib.io.errors import LogError
 from calib.io.load import load_runs
+from calib.io.mapping import Mapping, with_time
 from calib.io.summary import summarize
 
 #: exit codes shared by the commands that read logs
 EXIT_OK, EXIT_BAD_INPUT, EXIT_SOME_SKIPPED = 0, 2, 3
 
 
-def inspect_logs(paths: list[Path], mapping: Path | None = None) -> dict[str, Any]:
+def inspect_logs(paths: list[Path], mapping: Path | Mapping | None = None) -> dict[str, Any]:
     """Summaries of the readable logs and the one-line reason for each skipped one."""
     loaded = load_runs(paths, mapping)
     return {
@@ -53,13 +55,14 @@ def inspect_command(
     logs: Annotated[list[Path], typer.Argument(help="log files (.csv, .csv.gz, .mcap, rosbag2)")],
     map: Annotated[Path | None, typer.Option("--map", help="mapping file (YAML)")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
+    time: TimeOpt = None,
 ) -> None:
     """Channels, rates, duration, gaps, motion and uses of each log. Run it on a new log first.
 
     Exit code 0 if every log was read, 3 if some were skipped, 2 if none could be.
     """
     try:
-        result = inspect_logs(logs, map)
+        result = inspect_logs(logs, with_time(map, time))
     except LogError as exc:  # a bad mapping file concerns every log
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(EXIT_BAD_INPUT) from None

@@ -7,6 +7,7 @@ import typer
 from calib.cli.calibrate import calibrate_command, validate_command
 from calib.cli.estimate import estimate_command
 from calib.cli.inspect import inspect_command
+from calib.cli.logopts import one_line_warnings
 from calib.cli.measure import measure_app
 from calib.cli.recalibrate import history_command, recalibrate_command
 from calib.cli.report import report_command
@@ -27,3 +28,4 @@ app.add_typer(measure_app, name="measure")
 @app.callback()
 def _root() -> None:
     """dualworm-calib: recalibration of a dual-worm joint's controller parameters."""
+    one_line_warnings()

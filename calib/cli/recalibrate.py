@@ -8,6 +8,7 @@ from typing import Annotated, Any
 import typer
 
 from calib.cli.jsonout import dumps
+from calib.cli.logopts import TimeOpt, mapping_for
 from calib.cli.progress import progress_bar
 from calib.jobs.history import History, HistoryError
 from calib.jobs.recalibrate import EXIT_BAD_CONFIG, recalibrate
@@ -37,6 +38,7 @@ def recalibrate_command(
     as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
     seed: Annotated[int, typer.Option(help="seed of draws and sensor noise")] = 0,
     quiet: Annotated[bool, typer.Option("--quiet", help="no progress bars")] = False,
+    time: TimeOpt = None,
 ) -> None:
     """Recalibrate from the new logs in a folder; update the file if needed and valid.
 
@@ -45,6 +47,7 @@ def recalibrate_command(
     the lock on this parameter file.
     """
     db = db or _default_db(params)
+    map = mapping_for(map, time, EXIT_BAD_CONFIG)  # type: ignore[assignment]
     with progress_bar(quiet) as bar:
         r = recalibrate(logs, params, db, map, min_change, tracking_threshold, estimator,
                         draws, seed, bar)  # fmt: skip

@@ -6,38 +6,43 @@ Formats, chosen by file name (case-insensitive):
 - ``.mcap``: JSON layout (:mod:`calib.io.mcap_json`, the default for writing)
   or ROS 2 layout (:mod:`calib.io.mcap_ros2`, ``format="ros2"``); on reading,
   the layout is detected from the schemas in the file.
+- ``.db3`` (rosbag2 SQLite 3, read only) and rosbag2 folders:
+  :mod:`calib.io.rosbag2`.
 
 All channels are SI (s, rad, N m, N, m); see DATA.md.
 """
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
-import pandas as pd
-import yaml
-
 from calib.atomic import atomic_output
-from calib.io._files import require_file, sha256_file
+from calib.io._files import LOG_SUFFIXES, find_logs, log_sha256, require_file
 from calib.io._mcap_common import detect_layout
-from calib.io.checks import canonical_order, check_data
+from calib.io._timing import TimingWarning
+from calib.io.checks import check_rig
 from calib.io.csv_log import read_csv, write_csv
 from calib.io.errors import LogError
-from calib.io.mapping import IDENTITY, Mapping, load_mapping
+from calib.io.mapping import Mapping, load_mapping, with_time
 from calib.io.mcap_json import read_mcap_json, write_mcap_json
 from calib.io.mcap_ros2 import read_mcap_ros2, write_mcap_ros2
+from calib.io.rosbag2 import read_db3, read_rosbag2
 from calib.io.run import CHANNEL_UNITS, Run
 
 __all__ = [
     "CHANNEL_UNITS",
+    "LOG_SUFFIXES",
     "LogError",
     "Mapping",
     "Run",
+    "TimingWarning",
+    "find_logs",
     "load_mapping",
     "log_kind",
+    "log_sha256",
     "read_rosbag2",
     "read_run",
+    "with_time",
     "write_run",
 ]
 
@@ -46,73 +51,55 @@ _MCAP_FORMATS = ("json", "ros2")
 
 
 def log_kind(path: Path) -> str:
-    """``"csv"`` or ``"mcap"`` from the file name; :class:`LogError` otherwise."""
+    """``"csv"``, ``"mcap"`` or ``"db3"`` from the file name; :class:`LogError` otherwise."""
     name = Path(path).name.lower()
     if name.endswith(_CSV_SUFFIXES):
         return "csv"
     if name.endswith(".mcap"):
         return "mcap"
-    raise LogError(path, "file", "unknown extension (expected .csv, .csv.gz or .mcap)")
+    if name.endswith(".db3"):
+        return "db3"
+    raise LogError(path, "file", "unknown extension (expected .csv, .csv.gz, .mcap or .db3)")
 
 
 def read_run(path: Path | str, mapping: Mapping | str | Path | None = None) -> Run:
     """Read a log into a :class:`Run` (SI units, ``t`` in s).
 
     Args:
-        path: ``.csv``, ``.csv.gz``, ``.mcap``, or a rosbag2 folder
-            (``metadata.yaml`` beside its ``.mcap`` files), read as one log.
+        path: ``.csv``, ``.csv.gz``, ``.mcap``, ``.db3``, or a rosbag2 folder
+            (``metadata.yaml`` beside its ``.mcap`` or ``.db3`` files), read as
+            one log.
         mapping: a :class:`Mapping` or the path of a mapping file, for logs
-            that use other names or units.
+            that use other names or units; its ``time`` chooses the time base of
+            ROS 2 logs (receive times or header stamps, :mod:`calib.io._timing`).
 
     Raises:
         LogError: missing file, unknown extension, or any problem the format's
-            reader finds (one line: ``"<path>: <channel or 'file'>: <reason>"``).
+            reader finds (one line: ``"<path>: <channel or 'file'>: <reason>"``),
+            including a ``rig: dual-worm`` log with one worm's channel missing.
     """
     path = Path(path)
     if not isinstance(mapping, Mapping):
         mapping = load_mapping(mapping)
+    run = _read(path, mapping)
+    check_rig(path, run.data, run.metadata)
+    return run
+
+
+def _read(path: Path, mapping: Mapping) -> Run:
     if path.is_dir():
         return read_rosbag2(path, mapping)
     require_file(path)
-    if log_kind(path) == "csv":
+    kind = log_kind(path)
+    if kind == "csv":
         return read_csv(path, mapping)
+    if kind == "db3":
+        return read_db3(path, mapping)
     if detect_layout(path) == "ros2":
         return read_mcap_ros2(path, mapping)
+    if mapping.time == "header":
+        raise LogError(path, "t", "the JSON layout has no header stamps; use --time log")
     return read_mcap_json(path, mapping)
-
-
-def read_rosbag2(folder: Path, mapping: Mapping = IDENTITY) -> Run:
-    """A rosbag2 folder as one log: its ``.mcap`` files in order, concatenated.
-
-    The order is ``metadata.yaml``'s ``relative_file_paths`` when present, else by
-    name. ``sha256`` covers the files' bytes in that order.
-    """
-    meta = folder / "metadata.yaml"
-    if not meta.is_file():
-        raise LogError(folder, "file", "a folder must be a rosbag2 bag (no metadata.yaml)")
-    try:
-        info = yaml.safe_load(meta.read_text(encoding="utf-8")) or {}
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
-        raise LogError(
-            meta, "file", f"unreadable rosbag2 metadata ({type(exc).__name__})"
-        ) from None
-    names = (info.get("rosbag2_bagfile_information") or {}).get("relative_file_paths") or []
-    files = [folder / n for n in names] or sorted(folder.glob("*.mcap"))
-    if not files:
-        raise LogError(folder, "file", "rosbag2 folder without .mcap files")
-    parts = [read_run(f, mapping) for f in files]
-    data = pd.concat([p.data for p in parts], ignore_index=True)
-    check_data(folder, canonical_order(data))
-    digest = hashlib.sha256()
-    for f in files:
-        digest.update(bytes.fromhex(sha256_file(f)))
-    metadata: dict[str, str] = {}
-    ingest: dict[str, str] = {"files": ", ".join(f.name for f in files)}
-    for p in parts:
-        metadata.update(p.metadata)
-        for k, v in p.ingest.items():
-            ingest.setdefault(k, v)
-    return Run(canonical_order(data), metadata, folder, digest.hexdigest(), ingest)
 
 
 def write_run(run: Run, path: Path | str, format: str | None = None) -> None:

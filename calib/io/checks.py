@@ -96,3 +96,33 @@ def canonical_order(data: pd.DataFrame) -> pd.DataFrame:
     order = [c for c in CHANNEL_UNITS if c in data.columns]
     order += [c for c in data.columns if c not in CHANNEL_UNITS]
     return data[order]
+
+
+#: Channels a dual-worm rig logs for each worm, as (alpha, beta) pairs.
+WORM_PAIRS = (("tau_m_alpha", "tau_m_beta"), ("phi_alpha", "phi_beta"))
+
+
+def check_rig(path: Path, data: pd.DataFrame, metadata: dict[str, str]) -> None:
+    """A log whose metadata says ``rig: dual-worm`` must hold both worms' channels.
+
+    Without this, a log that lost ``tau_m_beta`` (or ``phi_beta``) would pass for
+    a single-worm rig (DATA.md: a single-worm rig logs only the alpha channels).
+    A pair that is absent altogether is fine (a static test has no motor
+    torques; a log without worm encoders has no angles).
+
+    Raises:
+        LogError: one worm's channel of a pair present, the other's missing.
+    """
+    rig = str(metadata.get("rig", "")).strip().lower()
+    if rig != "dual-worm":
+        return
+    for pair in WORM_PAIRS:
+        have = [c in data.columns for c in pair]
+        if any(have) and not all(have):
+            missing, present = (pair[1], pair[0]) if have[0] else pair
+            raise LogError(
+                path,
+                missing,
+                f"missing channel: the metadata says rig: dual-worm and the log has "
+                f"{present} but not {missing}",
+            )

@@ -17,10 +17,16 @@ field path, dotted) and for ``sensor_msgs/msg/JointState`` topics ``joint``
 ``scale`` (default 1), ``offset`` (default 0) and ``unit`` (default SI): the
 value in SI is ``unit_factor * (scale * raw + offset)``. Channels not named
 keep DATA.md's default names.
+
+Time base of ROS 2 logs: ``t: {field: header.stamp}`` (optionally with the theta
+topic, ``t: {topic: /joint_states, field: header.stamp}``) takes each message's
+header stamp as its time instead of its receive (log) time, as ``--time header``
+does (:func:`with_time`; see :mod:`calib.io._timing`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +35,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from calib.io._timing import TIME_BASES
 from calib.io.errors import LogError
 from calib.io.run import CHANNEL_UNITS
 
@@ -42,6 +49,9 @@ UNITS: dict[str, dict[str, float]] = {
     "N": {"N": 1.0, "mN": 1e-3, "kN": 1e3},
     "m": {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "cm": 1e-2},
 }  # fmt: skip
+
+#: ``t``'s field that selects the header stamps as the time base
+HEADER_STAMP = "header.stamp"
 
 _KEYS = {"column", "topic", "field", "joint", "scale", "offset", "unit"}
 
@@ -76,6 +86,8 @@ class Mapping:
 
     channels: dict[str, ChannelMap] = field(default_factory=dict)
     source: Path | None = None
+    #: ROS 2 time base: ``"log"`` (receive times) or ``"header"`` (header stamps)
+    time: str = "log"
 
     def get(self, channel: str) -> ChannelMap | None:
         return self.channels.get(channel)
@@ -141,7 +153,35 @@ def parse_mapping(doc: Any, where: Path) -> Mapping:
         if "unit" in spec:
             factor = unit_factor(where, channel, str(spec["unit"]))
         out[channel] = ChannelMap(channel, scale=scale, offset=offset, factor=factor, **strings)
-    return Mapping(out, where)
+    time = "log"
+    t = out.get("t")
+    if t is not None and (t.topic or t.field or t.joint):
+        if t.field != HEADER_STAMP or t.joint or not t.is_identity:
+            raise LogError(
+                where,
+                "t",
+                f"from a topic, t can only be {{field: {HEADER_STAMP}}} (header stamps in s, "
+                "no joint, scale, offset or unit); CSV logs name a column",
+            )
+        time = "header"
+    return Mapping(out, where, time)
+
+
+MappingArg = Mapping | str | Path | None
+
+
+def with_time(mapping: MappingArg, time: str | None) -> MappingArg:
+    """``mapping`` with the ROS 2 time base ``time`` (``"log"``, ``"header"``, None: as it is).
+
+    Raises:
+        LogError: an unknown time base, or a bad mapping file.
+    """
+    if time is None:
+        return mapping
+    if time not in TIME_BASES:
+        raise LogError("--time", "t", f"unknown time base {time!r} (use log or header)")
+    m = mapping if isinstance(mapping, Mapping) else load_mapping(mapping)
+    return dataclasses.replace(m, time=time)
 
 
 def load_mapping(path: str | Path | None) -> Mapping:

@@ -35,16 +35,18 @@ each dependency after a line of 80 ``=`` and a ``MSG: pkg/Type`` line.
 from __future__ import annotations
 
 import math
+import struct
 from array import array
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap_ros2.decoder import DecoderFactory
 from mcap_ros2.writer import Writer
 
-from calib.io._cdr import decode_batch
+from calib.io._cdr import decode_batch, joint_state_layout
 from calib.io._files import require_file, sha256_file
 from calib.io._mcap_common import (
     METADATA_NAME,
@@ -57,6 +59,7 @@ from calib.io._mcap_common import (
     to_ns,
 )
 from calib.io._mcap_iter import iter_messages, read_metadata_tolerant
+from calib.io._timing import STAMPED_TYPES, check_jitter, header_stamps
 from calib.io.checks import canonical_order, check_data
 from calib.io.errors import LogError
 from calib.io.mapping import IDENTITY, Mapping
@@ -67,6 +70,7 @@ HANDLE_WRENCH = "/handle/wrench"
 JOINT_DEMAND = "/joint_demand"
 
 JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
+JOINT_STATE_TYPES = (JOINT_STATE_TYPE, "sensor_msgs/JointState")
 WRENCH_STAMPED_TYPE = "geometry_msgs/msg/WrenchStamped"
 
 #: topic -> accepted schema names
@@ -290,6 +294,8 @@ def sources(mapping: Mapping) -> dict[str, tuple[str, str | None, str]]:
     """Where each channel is read from: DATA.md's defaults overridden by ``mapping``."""
     out = dict(DEFAULT_SOURCES)
     for channel, cm in mapping.channels.items():
+        if channel == "t":
+            continue  # the time base (Mapping.time), not a channel read from a field
         topic, joint, field = out.get(channel, (None, None, channel))
         if cm.topic or cm.joint or cm.field:
             if cm.topic and cm.topic != topic:
@@ -321,8 +327,17 @@ def _getter(path: Path, topic: str, field: str):
 class _Collector:
     """Accumulates decoded messages into per-channel :class:`Series`."""
 
-    def __init__(self, path: Path, where: dict[str, tuple[str, str | None, str]]) -> None:
+    def __init__(self, path: Path, where: dict[str, tuple[str, str | None, str]],
+                 mapping: Mapping = IDENTITY) -> None:  # fmt: skip
         self.path = path
+        self.mapping = mapping
+        self.where = where
+        self.time = mapping.time
+        self.theta_topic = where["theta"][0]
+        # receive times and header stamps of the theta topic, for the jitter
+        self.received: list[np.ndarray] = []
+        self.stamped: list[np.ndarray] = []
+        self.names: dict[str, set[str]] = {}  # topic -> joint names seen
         self.series = {c: Series(topic) for c, (topic, _j, _f) in where.items()}
         # topic -> [(channel, joint, getter)]
         self.by_topic: dict[str, list[tuple[str, str | None, Any]]] = {}
@@ -333,13 +348,29 @@ class _Collector:
 
     def handle_batch(self, topic: str, type_name: str, times: array, datas: list[bytes],
                      decode: Any) -> None:  # fmt: skip
-        """Many messages of one topic: the fixed-layout fast path, else one by one."""
+        """Many messages of one topic: the fixed-layout fast path, else one by one.
+
+        ``times`` are the receive (log) times; with ``Mapping.time == "header"``
+        the header stamps are the times used.
+        """
+        ns = np.frombuffer(times, dtype=np.int64)
+        if self.time == "header" or (topic == self.theta_topic and type_name in STAMPED_TYPES):
+            stamps = header_stamps(self.path, topic, type_name, datas)
+            if topic == self.theta_topic:
+                self.received.append(ns.copy())
+                self.stamped.append(stamps)
+            if self.time == "header":
+                ns = stamps
+        if type_name in JOINT_STATE_TYPES:
+            try:
+                self.names.setdefault(topic, set()).update(joint_state_layout(datas[0])[0])
+            except (struct.error, UnicodeDecodeError, IndexError):
+                pass  # the generic decoder below reports a message that does not parse
         values = decode_batch(type_name, datas, self.specs[topic])
         if values is None:
-            for ns, data in zip(times, datas, strict=True):
-                self.handle(topic, decode(data), ns)
+            for stamp, data in zip(ns.tolist(), datas, strict=True):
+                self.handle(topic, decode(data), stamp)
             return
-        ns = np.frombuffer(times, dtype=np.int64)
         for channel, v in values.items():
             if channel == "theta" and np.isnan(v).any():
                 k = int(np.argmax(np.isnan(v)))
@@ -360,6 +391,7 @@ class _Collector:
                 if index is None:
                     try:
                         index = {n: i for i, n in enumerate(msg.name)}
+                        self.names.setdefault(topic, set()).update(index)
                     except AttributeError:
                         raise LogError(
                             self.path, topic, "joint given but the message has no name list"
@@ -375,7 +407,27 @@ class _Collector:
             self.series[channel].append(ns, value)
 
     def finish(self) -> tuple[Series, dict[str, Series]]:
-        """theta and the other channels; a channel NaN in every message is absent."""
+        """theta and the other channels; a channel NaN in every message is absent.
+
+        Raises:
+            LogError: a channel the mapping points at a topic or joint name that
+                the log does not hold (a typo must not make a channel absent).
+        """
+        for channel, cm in self.mapping.channels.items():
+            if channel not in self.where or not (cm.topic or cm.joint):
+                continue
+            topic, joint, _field = self.where[channel]
+            mapped = f" (mapped in {self.mapping.source})" if self.mapping.source else ""
+            if not self.series[channel].ns:
+                raise LogError(self.path, channel, f"no messages on {topic}{mapped}")
+            names = self.names.get(topic)
+            if joint is not None and names is not None and joint not in names:
+                raise LogError(
+                    self.path,
+                    channel,
+                    f"no joint named {joint!r} on {topic}{mapped}; the joints there: "
+                    + ", ".join(sorted(names)),
+                )
         theta = self.series.pop("theta")
         others = {
             c: s
@@ -383,6 +435,18 @@ class _Collector:
             if s.values and not np.isnan(np.frombuffer(s.values, dtype=np.float64)).all()
         }
         return theta, others
+
+    def assemble(self, ingest: dict[str, str]) -> pd.DataFrame:
+        """The checked table of every channel on theta's time base; timing in ``ingest``."""
+        theta, others = self.finish()
+        if not theta.ns:
+            raise LogError(self.path, "theta", f"missing channel (no messages on {theta.topic})")
+        if self.received:
+            check_jitter(self.path, np.concatenate(self.received), np.concatenate(self.stamped),
+                         self.time, ingest)  # fmt: skip
+        data = canonical_order(assemble(self.path, theta, others, ingest, self.mapping))
+        check_data(self.path, data)
+        return data
 
 
 def read_mcap_ros2(path: Path, mapping: Mapping = IDENTITY) -> Run:
@@ -406,7 +470,7 @@ def read_mcap_ros2(path: Path, mapping: Mapping = IDENTITY) -> Run:
     digest = sha256_file(path)
     ingest: dict[str, str] = {}
     factory = DecoderFactory()
-    collect = _Collector(path, sources(mapping))
+    collect = _Collector(path, sources(mapping), mapping)
     decoders: dict[int, Any] = {}
     batches: dict[int, tuple[str, str, array, list[bytes]]] = {}
 
@@ -443,9 +507,5 @@ def read_mcap_ros2(path: Path, mapping: Mapping = IDENTITY) -> Run:
                 flush(channel.id)
         for channel_id in list(batches):
             flush(channel_id)
-    theta, others = collect.finish()
-    if not theta.ns:
-        raise LogError(path, "theta", f"missing channel (no messages on {theta.topic})")
-    data = canonical_order(assemble(path, theta, others, ingest, mapping))
-    check_data(path, data)
+    data = collect.assemble(ingest)
     return Run(data=data, metadata=metadata, source=path, sha256=digest, ingest=ingest)

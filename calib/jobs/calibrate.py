@@ -11,7 +11,6 @@ is kept as a numbered copy before it is replaced.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -24,6 +23,7 @@ from calib import __version__
 from calib.atomic import atomic_output, numbered_copy
 from calib.estimators.api import estimate
 from calib.estimators.parameters import prior_std
+from calib.io._files import log_sha256
 from calib.io.errors import LogError
 from calib.io.load import load_runs
 from calib.io.mapping import Mapping, load_mapping
@@ -89,14 +89,6 @@ class CalibrationResult:
             "message": self.message,
             "logs": self.logs,
         }
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _read_one(path: Path, mapping: Mapping) -> Run:
@@ -235,7 +227,7 @@ def validate_proposal(result: CalibrationResult, runs: Sequence[Run], paths: Seq
         "tool_version": __version__,
         "estimator": est.get("estimator", "ls"),
         "logs": [str(p) for p in paths],
-        "logs_sha256": [_sha256(Path(p)) for p in paths],
+        "logs_sha256": [log_sha256(p) for p in paths],
         "previous_params": str(params_path),
         "std": result.std,
         "updated": result.updated,
@@ -244,7 +236,7 @@ def validate_proposal(result: CalibrationResult, runs: Sequence[Run], paths: Seq
     }
     for kind, m in result.measurements.items():
         calibration[f"{kind}_log"] = m["log"]
-        calibration[f"{kind}_log_sha256"] = _sha256(Path(m["log"]))
+        calibration[f"{kind}_log_sha256"] = log_sha256(m["log"])
     result.candidate = dataclasses.replace(result.candidate, calibration=calibration)
     result.validation = v
     result.status = "validated" if v.passed else "validation_failed"

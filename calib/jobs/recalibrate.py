@@ -21,7 +21,6 @@ needed, or updated; 1 an update was needed and failed validation (alert);
 from __future__ import annotations
 
 import hashlib
-import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -32,7 +31,7 @@ import numpy as np
 
 from calib import __version__
 from calib.estimators.least_squares import LeastSquaresEstimator
-from calib.io import read_run
+from calib.io import find_logs, log_sha256, read_run
 from calib.io.errors import LogError
 from calib.io.mapping import Mapping
 from calib.io.run import Run
@@ -49,7 +48,6 @@ from calib.jobs.lock import job_lock
 from calib.validation.criteria import PAPER_ERROR
 
 EXIT_OK, EXIT_VALIDATION_FAILED, EXIT_BAD_CONFIG, EXIT_LOCKED = 0, 1, 2, 3
-LOG_SUFFIXES = (".csv", ".csv.gz", ".mcap")
 TRAJECTORY_POINTS = 200  # EKF trajectory points kept per log and parameter
 
 Progress = Callable[[str, int, int], None]
@@ -85,35 +83,6 @@ class RecalibrationResult:
             d = c.as_dict()
             out.update({k: d[k] for k in ("params", "std", "updated", "validation")})
         return out
-
-
-def file_sha256(path: Path) -> str:
-    """sha256 of a file's bytes, or of a rosbag2 folder's (name, digest) list."""
-    h = hashlib.sha256()
-    if path.is_dir():
-        for f in sorted(path.iterdir()):
-            if f.is_file():
-                h.update(f.name.encode() + b"\0" + file_sha256(f).encode())
-        return h.hexdigest()
-    with path.open("rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def find_logs(folder: Path) -> list[Path]:
-    """Log files (CSV, MCAP) and rosbag2 folders in ``folder`` and below, sorted by name."""
-    found: list[Path] = []
-    for root, dirs, files in os.walk(folder):
-        r = Path(root)
-        if "metadata.yaml" in files and any(f.endswith(".mcap") for f in files):
-            found.append(r)  # a rosbag2 folder is one log
-            dirs[:] = []
-            continue
-        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
-        found += [r / f for f in files
-                  if f.lower().endswith(LOG_SUFFIXES) and not f.startswith(".")]  # fmt: skip
-    return sorted(found)
 
 
 def _tracking_error(run: Run) -> float | None:
@@ -194,7 +163,13 @@ def _job(logs_dir, params, db, mapping, min_change, tracking_threshold, estimato
         return RecalibrationResult(EXIT_BAD_CONFIG, "bad_config", str(exc))
     try:
         candidates = find_logs(logs_dir)
-        digests = {p: file_sha256(p) for p in candidates}
+        digests: dict[Path, str] = {}
+        unhashable: list[dict[str, str]] = []
+        for p in candidates:  # a folder that is not a readable bag is skipped and said
+            try:
+                digests[p] = log_sha256(p)
+            except LogError as exc:
+                unhashable.append({"file": str(p), "error": str(exc)})
         seen = history.known(list(digests.values()))
         # one log per digest (the same bytes under two names are one log)
         new: dict[str, Path] = {}
@@ -215,11 +190,12 @@ def _job(logs_dir, params, db, mapping, min_change, tracking_threshold, estimato
         if not new:
             reason = "no new logs"
             jid = record("nothing_to_do", reason, EXIT_OK, [], [], [], None, [])
-            return RecalibrationResult(EXIT_OK, "nothing_to_do", reason + note, job_id=jid)
+            return RecalibrationResult(EXIT_OK, "nothing_to_do", reason + note,
+                                       skipped=unhashable, job_id=jid)  # fmt: skip
         runs: list[Run] = []
         paths: list[Path] = []
         log_rows: list[dict] = []
-        skipped: list[dict[str, str]] = []
+        skipped: list[dict[str, str]] = list(unhashable)
         for k, (sha, p) in enumerate(sorted(new.items(), key=lambda kv: str(kv[1]))):
             if progress is not None:
                 progress("reading logs", k, len(new))
