@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import os
 from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -50,7 +51,7 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-def bag_info(folder: Path) -> dict:
+def bag_info(folder: Path) -> dict[str, Any]:
     """``rosbag2_bagfile_information`` of a rosbag2 folder's ``metadata.yaml``.
 
     Raises:

@@ -40,7 +40,8 @@ class Run:
             metadata records). The simulator stores the plant it ran as
             ``truth.<plant key>``.
         source: file the run was read from, if any.
-        sha256: hex digest of that file's bytes, if any.
+        sha256: hex digest of the log, if any (:func:`calib.io.log_sha256`: a
+            file's bytes; for a rosbag2 folder, its data files' digests in order).
         ingest: what loading did, for the user: sample rates found
             (``rate.<channel>``, Hz), how channels were aligned, trimming.
     """
