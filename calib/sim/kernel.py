@@ -328,7 +328,8 @@ def run_kernel(P0, P_rate, K, S, tau_u_fine, noise, cmd_open, out):
     n_b = rt / (rb * tg)
     gap = P[BACKLASH]
     c_mesh = 1.0 / S[S_K_TOOTH] + P[C_EF]  # rad/(N m) at the link
-    a_cur = 1.0 - np.exp(-dt / S[S_T_CURRENT])
+    # current loop: first order, or none (the command acts at once) for t_current <= 0
+    a_cur = 1.0 - np.exp(-dt / S[S_T_CURRENT]) if S[S_T_CURRENT] > 0.0 else 1.0
 
     # --- controller constants (estimates)
     E = K  # estimates in the first N_PLANT entries

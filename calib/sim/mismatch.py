@@ -54,16 +54,29 @@ class Mismatch:
         t_current: the motors' current-loop time constant, s.
         timing_skew: samples by which the logged motor torques are late (+) or
             early (-) against the angles, beyond DATA.md's "held" convention.
-        mu_ratio: factor on the true ``mu_s/mu_d - 1`` per worm, relative to the
-            worn joint's (1.15 = the Stribeck excess 15 % larger than assumed).
+        mu_ratio: factor on the true ``mu_s/mu_d`` per worm, relative to the prior's
+            ratio (the issue's "ratio +-15 % from the prior's": 1.15 = ``mu_s/mu_d``
+            15 % above the prior file's; with Table 1, alpha 1.2 -> 1.38, beta
+            1.143 -> 1.314; 0.85 gives 1.02 and 0.971, i.e. the beta worm's friction
+            then rises slightly out of rest).
         link_scale: factor on the true ``C_theta`` and ``J_theta`` (never
             identified, so always frozen at the prior's).
         epsilon_scale: factor on the true ``epsilon``.
         slow_fraction: probability that a plateau is slow (Stribeck region).
+        link_counts: counts per revolution of the rig's link encoder, which the
+            controller's position loop (and ``link`` speed) reads; the estimators
+            use the worm encoders. The paper's 20 000 counts make every count a
+            ``Kp`` x 0.31 mrad step of the acceleration demand, and slow sliding then
+            stalls and restarts (about 12 stops/s on slow plateaus, whatever the
+            speed feedback); with 2^20 counts and ``link`` speed at 40 Hz it is
+            steady (:func:`slow_sliding`).
+        steady: what the cell's slow sliding is (``True`` steady, ``False``
+            stick-slip, ``None`` either: it stalls on some seeds only), checked from
+            the truth columns by :func:`slow_sliding` in the tests.
     """
 
     name: str = "nominal"
-    velocity_source: str = "worm"
+    velocity_source: str = "link"
     velocity_cutoff_hz: float = 40.0
     t_current: float = 1.0e-3
     timing_skew: float = 0.0
@@ -71,15 +84,16 @@ class Mismatch:
     link_scale: float = 1.0
     epsilon_scale: float = 1.0
     slow_fraction: float = 0.45
+    link_counts: int = 2**20
+    steady: bool | None = True
 
     def truth(self, prior: PlantParams) -> PlantParams:
         """The true plant of this cell: the prior worn, then moved by the cell."""
         worn = prior.with_values(**WORN_FRICTION)
         values: dict[str, float] = {}
         for worm in ("alpha", "beta"):
-            mu_d = getattr(worn, f"mu_d_{worm}")
-            excess = getattr(worn, f"mu_s_{worm}") / mu_d - 1.0
-            values[f"mu_s_{worm}"] = mu_d * (1.0 + self.mu_ratio * excess)
+            ratio = getattr(prior, f"mu_s_{worm}") / getattr(prior, f"mu_d_{worm}")
+            values[f"mu_s_{worm}"] = getattr(worn, f"mu_d_{worm}") * ratio * self.mu_ratio
         values["C_theta"] = prior.C_theta * self.link_scale
         values["J_theta"] = prior.J_theta * self.link_scale
         values["epsilon"] = prior.epsilon * self.epsilon_scale
@@ -152,8 +166,71 @@ def operation_log(
         ctrl,
         operation_profile(duration, seed, case.slow_fraction),
         duration,
-        SimConfig(t_current=case.t_current),
+        SimConfig(t_current=case.t_current, link_counts=case.link_counts),
         seed=seed,
         metadata={"mismatch": case.name},
     )
     return dataclasses.replace(res, run=skew_torques(res.run, case.timing_skew))
+
+
+#: slow sliding (|theta_dot| below this, rad/s): the Stribeck region of the issue
+SLOW_SPEED = 0.006
+#: true link speed (rad/s) below which the plant is stuck (stiction holds it at 0)
+STUCK_SPEED = 1e-7
+
+
+def slow_sliding(res: SimResult) -> dict[str, float]:
+    """How the log's slow motion slides, from its truth columns.
+
+    ``slow_share``: fraction of the sliding time (true speed above ``STUCK_SPEED``)
+    below ``SLOW_SPEED`` (the issue asks for at least 20 %). On the slow plateaus
+    of the user's torque (constant, 0.1 to 0.6 N m, after their first 0.3 s):
+    ``stuck_share``, the fraction of time the link is stuck, and ``stops_per_s``,
+    how often it stalls (sliding -> stuck; each stall is followed by a restart or
+    the plateau's end). Steady sliding: no stops.
+    """
+    tu = res.truth["tau_u_true"].to_numpy()
+    v = np.abs(res.truth["theta_dot_true"].to_numpy())
+    period = float(np.median(np.diff(res.run.data["t"].to_numpy())))
+    moving = v > STUCK_SPEED
+    slow_share = float(np.sum(moving & (v < SLOW_SPEED)) / max(np.sum(moving), 1))
+    const = np.r_[False, np.abs(np.diff(tu)) < 1e-12] & (np.abs(tu) > 0.1) & (np.abs(tu) < 0.6)
+    idx = np.flatnonzero(const)
+    if idx.size == 0:
+        return {"slow_share": slow_share, "stuck_share": float("nan"), "stops_per_s": float("nan")}
+    start = np.r_[True, np.diff(idx) > 1]
+    first = np.flatnonzero(start)[np.cumsum(start) - 1]
+    use = idx[(np.arange(idx.size) - first) * period > 0.3]
+    stuck = v[use] <= STUCK_SPEED
+    stops = np.sum(stuck[1:] & ~stuck[:-1] & (np.diff(use) == 1))
+    return {
+        "slow_share": slow_share,
+        "stuck_share": float(stuck.mean()) if use.size else float("nan"),
+        "stops_per_s": float(stops / max(use.size * period, period)),
+    }
+
+
+#: the mismatch matrix of issue 13: one condition moved per cell, from a nominal
+#: cell whose slow sliding is steady (see ``Mismatch.link_counts``)
+MATRIX: tuple[Mismatch, ...] = (
+    Mismatch("nominal"),
+    # stalls on some seeds (seed 0: 5.8 stops/s on slow plateaus, seed 1: none)
+    Mismatch("velocity from the worm encoders", velocity_source="worm", steady=None),
+    Mismatch("current loop 0 ms", t_current=0.0),
+    Mismatch("current loop 3 ms", t_current=3.0e-3),
+    Mismatch("torque skew +0.25 sample", timing_skew=0.25),
+    Mismatch("torque skew -0.25 sample", timing_skew=-0.25),
+    Mismatch("mu_s/mu_d x0.85", mu_ratio=0.85),
+    Mismatch("mu_s/mu_d x1.15", mu_ratio=1.15),
+    Mismatch("C_theta, J_theta x0.7", link_scale=0.7),
+    Mismatch("C_theta, J_theta x1.3", link_scale=1.3),
+    Mismatch("epsilon x0.5", epsilon_scale=0.5),
+    Mismatch("epsilon x2", epsilon_scale=2.0),
+    Mismatch(
+        "stick-slip (20 000-count link encoder)",
+        velocity_source="worm",
+        link_counts=20000,
+        slow_fraction=0.6,
+        steady=False,
+    ),
+)
