@@ -1,6 +1,7 @@
 """Estimator speed, statistical honesty and efficiency (issue 4, deliverables 7 and 8).
 
     python benchmarks/bench_estimators.py [--seeds 50] [--processes 2] [--repeats 3]
+    python benchmarks/bench_estimators.py --matrix [--seeds 20] [--processes 2]
 
 Speed: least squares on a 10-minute 600 Hz log (target 5 s or less), as shipped
 (its extra fits: quantization check, Stribeck check, cross-validation) and with
@@ -24,6 +25,12 @@ parameters (the estimator's own sample selection, noise model and parameter
 mapping), the information divided by the residuals' integrated autocorrelation
 over the filters' whole correlation support (``cramer_rao``; a GLS form and the
 HAC sandwich as cross-checks); against the empirical spread over the seeds.
+
+Mismatch matrix (``--matrix``, issue 13; runs alone): per cell of
+``calib.sim.mismatch.MATRIX`` and seed a 60 s closed-loop log of ordinary use,
+estimated by least squares (as ``calibrate``) and the EKF; per parameter and cell
+the identified fraction, mean error, rms z and coverage, and the criteria missed
+(``calib.estimators.matrix``). Its seeds are the logs' seeds (profile and noise).
 
 Every random number is seeded: the excitation profiles (``SPEED_PROFILE_SEED``,
 ``PROFILE_SEED``) and the sensor noise of each run (``SPEED_NOISE_SEED``,
@@ -65,9 +72,11 @@ from calib.estimators.least_squares import (
     hac_covariance,
     integrated_autocorrelation,
 )
+from calib.estimators.matrix import ESTIMATORS, CellResult, run_cell, summarize, table
 from calib.estimators.parameters import ESTIMATED
-from calib.model.params import ParameterFile, PlantParams
+from calib.model.params import ParameterFile, PlantParams, load_params
 from calib.sim.breakaway_test import breakaway_runs
+from calib.sim.mismatch import MATRIX
 from calib.sim.profiles import excitation
 from calib.sim.simulate import simulate
 
@@ -479,12 +488,98 @@ def _band(d: dict[str, float]) -> str:
     )
 
 
+# ---------------------------------------------------------------------- mismatch matrix
+MATRIX_PRIOR = Path(__file__).resolve().parents[1] / "datasets" / "params" / "paper-table1.yaml"
+
+
+def _matrix_job(job: tuple[int, int, tuple[str, ...]]) -> CellResult:
+    cell, seed, estimators = job
+    return run_cell(MATRIX[cell], seed, load_params(MATRIX_PRIOR), estimators)
+
+
+def mismatch_matrix(seeds: int, processes: int, estimators: tuple[str, ...]) -> None:
+    """The matrix at ``seeds`` seeds per cell; its section of RESULTS.md.
+
+    With least squares among ``estimators`` the section is "Mismatch matrix", for
+    the EKF alone "Mismatch matrix (EKF)".
+    """
+    jobs = [(c, s, estimators) for c in range(len(MATRIX)) for s in range(seeds)]
+    load0 = os.getloadavg()[0]
+    t0 = time.perf_counter()
+    if processes <= 1:
+        results = [_matrix_job(j) for j in jobs]
+    else:
+        with _one_blas_thread(), _spawn_pool(processes) as pool:
+            results = list(pool.map(_matrix_job, jobs))
+    wall = time.perf_counter() - t0
+    stats = {
+        est: {case.name: summarize([r for r in results if r.case == case.name], est)
+              for case in MATRIX}
+        for est in estimators
+    }  # fmt: skip
+    slide = []
+    for case in MATRIX:
+        sl = [r.sliding for r in results if r.case == case.name]
+        regime = {True: "steady", False: "stick-slip", None: "either"}[case.steady]
+        slide.append(
+            f"| {case.name} | {regime} "
+            f"| {100 * min(x['slow_share'] for x in sl):.0f} % "
+            f"| {100 * np.mean([x['stuck_share'] for x in sl]):.1f} % "
+            f"| {np.mean([x['stops_per_s'] for x in sl]):.1f} "
+            f"| {max(x['stops_per_s'] for x in sl):.1f} |"
+        )
+    rows = table(MATRIX, stats)
+    print("\n".join(slide))
+    print("\n".join(rows))
+    body = "\n".join([
+        f"`python benchmarks/bench_estimators.py --matrix --seeds {seeds} --processes "
+        f"{processes} --estimators {','.join(estimators)}`: {len(MATRIX)} cells x {seeds} "
+        "seeds, each a 60 s closed-loop log of ordinary use "
+        "(`calib.sim.mismatch.operation_log`, seed = profile and noise seed), "
+        "controller and prior on `datasets/params/paper-table1.yaml`, the truth the cell's "
+        "(`Mismatch.truth`: the worn joint, then the cell's change). Estimated with "
+        f"`calib.estimators.api.estimate(runs, prior, name)` for {', '.join(estimators)} "
+        f"(`ls` as `calibrate` runs it). {wall:.0f} s wall with {processes} processes "
+        f"(1-minute load average {load0:.2f} before, {os.getloadavg()[0]:.2f} after, "
+        "on 2 shared cores).",
+        "",
+        "Slow sliding per cell, from the truth columns (`slow_sliding`): the smallest share "
+        "of sliding time below 0.006 rad/s over the seeds (the issue asks for 20 % or "
+        "more), the mean stuck share and stops per second on the slow plateaus (mean, "
+        "largest seed).",
+        "",
+        "| cell | slow sliding | min slow share | stuck share | stops/s | max stops/s |",
+        "| --- | --- | --- | --- | --- | --- |",
+        *slide,
+        "",
+        "Per estimator, parameter and cell: identified fraction, mean and largest error "
+        "over the identified seeds, rms of z = (estimate - truth) / reported std, coverage "
+        "= fraction of the identified seeds with abs z <= 3, and the criteria of issue 13 "
+        "missed (`calib.estimators.matrix.failures`: rms z <= 1.5, coverage >= 95 %, every "
+        "estimate within mu_d 0.5 %, mu_s 3 %, epsilon 15 %, C_alpha/C_beta 10 %; "
+        "mu_s, mu_d and epsilon identified in every seed of a steady cell; the EKF's "
+        "mu_d: identified, rms z and coverage).",
+        "",
+        *rows,
+    ])  # fmt: skip
+    write_section("Mismatch matrix" + ("" if "ls" in estimators else " (EKF)"), body)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--seeds", type=int, default=50)
+    ap.add_argument("--seeds", type=int, default=None,
+                    help="seeds (default 50; 20 per cell with --matrix)")  # fmt: skip
     ap.add_argument("--processes", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=3, help="timed runs per configuration")
+    ap.add_argument("--matrix", action="store_true",
+                    help="run the mismatch matrix alone (issue 13)")  # fmt: skip
+    ap.add_argument("--estimators", default=",".join(ESTIMATORS),
+                    help="with --matrix: comma-separated, of ls, ekf")  # fmt: skip
     args = ap.parse_args()
+    if args.matrix:
+        mismatch_matrix(args.seeds or 20, args.processes, tuple(args.estimators.split(",")))
+        return
+    args.seeds = args.seeds or 50
     sp = speed(args.repeats)
     print("\n".join(sp["rows"]))
     print(sp["listing"])
