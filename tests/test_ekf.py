@@ -47,3 +47,13 @@ def test_damping_states_are_not_offered_as_estimates(drifting):
     _p, _rate, ekf = drifting
     assert ekf.identified_["mu_d_alpha"] and ekf.identified_["mu_d_beta"]
     assert not ekf.identified_["C_alpha"] and "absorb model error" in ekf.reasons_["C_alpha"]
+
+
+def test_no_motion_above_min_speed_identifies_nothing():
+    # 0.3 N m with K_u 0.01: 0.003 rad/s, all of it below the EKF's 0.011 rad/s
+    p = PlantParams()
+    res = simulate(p, ParameterFile(), lambda t: np.full_like(t, 0.3), 5.0, seed=5)
+    ekf = DriftEKF().fit([res.run], p)
+    assert ekf.diagnostics_["steps"] == 0
+    assert not any(ekf.identified_.values())
+    assert "did not update" in ekf.reasons_["mu_d_alpha"]

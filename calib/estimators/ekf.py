@@ -234,9 +234,11 @@ class DriftEKF:
         # measured on simulated logs (issue 4 note): the friction tracks to ~1 %, the
         # damping states come out 2-3x the truth; they absorb model error, and are
         # not offered as estimates
-        self.identified_ = {n: n.startswith("mu_d") for n in TRACKED}
+        self.identified_ = {n: n.startswith("mu_d") and steps > 0 for n in TRACKED}
         self.reasons_ = {
             n: "EKF damping states absorb model error (biased on simulated logs); use ls"
+            if not n.startswith("mu_d")
+            else f"no motion faster than {self.min_speed:g} rad/s: the EKF did not update"
             for n in TRACKED
             if not self.identified_[n]
         }
