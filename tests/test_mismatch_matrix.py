@@ -1,0 +1,300 @@
+"""The mismatch matrix of issue 13 at a CI-sized seed count (the full one: the benchmark).
+
+Every cell of ``calib.sim.mismatch.MATRIX`` is simulated for ``SEEDS`` (60 s
+closed-loop logs of ordinary use, controller and prior on the paper's Table 1)
+and estimated by least squares (as ``calibrate``) and by the EKF. The criteria
+are the issue's, not looser (``calib.estimators.matrix``): for every identified
+parameter rms z <= 1.5 and |z| <= 3 in >= 95 % of the seeds (with two seeds: both),
+every estimate of mu_d within 0.5 %, mu_s within 3 %, epsilon within 15 %,
+C_alpha/C_beta within 10 % or not identified; mu_s, mu_d and epsilon identified
+in every seed of a steady cell; the EKF's mu_d identified, rms z <= 1.5 and
+covered.
+
+Least squares is being rewritten (Stribeck from steady slow sliding, consider
+covariance): the cells and parameters that today's estimator fails are marked
+``xfail`` one by one in ``LS_FAILING_TODAY``, with the reason; remove the marks
+as they pass. The benchmark's table (benchmarks/RESULTS.md, "Mismatch matrix")
+has the 20-seed numbers.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calib.estimators.matrix import EKF_PARAMS, CellResult, failures, run_cell, summarize
+from calib.estimators.parameters import ESTIMATED
+from calib.model.params import ParameterFile, load_params
+from calib.sim.mismatch import MATRIX, SLOW_SPEED, Mismatch
+
+PRIOR = Path(__file__).resolve().parents[1] / "datasets" / "params" / "paper-table1.yaml"
+SEEDS = (0, 1)
+#: the issue: at least 20 % of the sliding time below 0.006 rad/s
+MIN_SLOW_SHARE = 0.2
+#: a stick-slip cell stalls and restarts on its slow plateaus (measured 12-13 /s);
+#: a steady one never stalls there
+MIN_STOPS_PER_S = 2.0
+
+_STRIBECK = "today's LS refuses the Stribeck curve on closed-loop logs (deliverable 1)"
+_FROZEN = "biased by the stale frozen Stribeck/link values, std without them (deliverable 3)"
+_STICK = "stick-slip biases the equation error, plus the stale frozen values (deliverables 1-3)"
+
+
+def _marks(name: str, why: str, cells: tuple[str, ...]) -> dict[tuple[str, str], str]:
+    return {(c, name): why for c in cells}
+
+
+#: (cell, parameter) -> why today's least squares misses the criteria there: the
+#: pairs that failed at the 20-seed baseline (benchmarks/RESULTS.md, "Mismatch
+#: matrix", 2026-12-16) or at this file's seeds
+LS_FAILING_TODAY: dict[tuple[str, str], str] = {
+    **_marks(
+        "mu_s_alpha",
+        _STRIBECK,
+        (
+            "nominal",
+            "current loop 0 ms",
+            "current loop 3 ms",
+            "torque skew +0.25 sample",
+            "torque skew -0.25 sample",
+            "mu_s/mu_d x0.85",
+            "mu_s/mu_d x1.15",
+            "C_theta, J_theta x0.7",
+            "C_theta, J_theta x1.3",
+            "epsilon x0.5",
+            "epsilon x2",
+        ),
+    ),
+    **_marks(
+        "mu_s_beta",
+        _STRIBECK,
+        (
+            "nominal",
+            "current loop 0 ms",
+            "current loop 3 ms",
+            "torque skew +0.25 sample",
+            "torque skew -0.25 sample",
+            "mu_s/mu_d x0.85",
+            "mu_s/mu_d x1.15",
+            "C_theta, J_theta x0.7",
+            "C_theta, J_theta x1.3",
+            "epsilon x0.5",
+            "epsilon x2",
+        ),
+    ),
+    **_marks(
+        "mu_d_alpha",
+        _FROZEN,
+        (
+            "nominal",
+            "current loop 0 ms",
+            "current loop 3 ms",
+            "torque skew +0.25 sample",
+            "torque skew -0.25 sample",
+            "mu_s/mu_d x0.85",
+            "mu_s/mu_d x1.15",
+            "C_theta, J_theta x0.7",
+            "C_theta, J_theta x1.3",
+            "epsilon x0.5",
+            "epsilon x2",
+        ),
+    ),
+    **_marks(
+        "mu_d_beta",
+        _FROZEN,
+        (
+            "nominal",
+            "current loop 0 ms",
+            "current loop 3 ms",
+            "torque skew +0.25 sample",
+            "torque skew -0.25 sample",
+            "mu_s/mu_d x0.85",
+            "mu_s/mu_d x1.15",
+            "C_theta, J_theta x0.7",
+            "C_theta, J_theta x1.3",
+            "epsilon x0.5",
+            "epsilon x2",
+        ),
+    ),
+    **_marks(
+        "epsilon",
+        _STRIBECK,
+        (
+            "nominal",
+            "current loop 0 ms",
+            "current loop 3 ms",
+            "torque skew +0.25 sample",
+            "torque skew -0.25 sample",
+            "mu_s/mu_d x0.85",
+            "mu_s/mu_d x1.15",
+            "C_theta, J_theta x0.7",
+            "C_theta, J_theta x1.3",
+            "epsilon x0.5",
+            "epsilon x2",
+        ),
+    ),
+    **_marks(
+        "J_alpha",
+        _FROZEN,
+        (
+            "nominal",
+            "current loop 3 ms",
+            "torque skew +0.25 sample",
+            "torque skew -0.25 sample",
+            "mu_s/mu_d x0.85",
+            "mu_s/mu_d x1.15",
+            "C_theta, J_theta x1.3",
+            "epsilon x0.5",
+            "epsilon x2",
+        ),
+    ),
+    **_marks(
+        "J_beta",
+        _FROZEN,
+        (
+            "nominal",
+            "current loop 0 ms",
+            "current loop 3 ms",
+            "torque skew +0.25 sample",
+            "torque skew -0.25 sample",
+            "mu_s/mu_d x0.85",
+            "mu_s/mu_d x1.15",
+            "C_theta, J_theta x1.3",
+            "epsilon x0.5",
+            "epsilon x2",
+        ),
+    ),
+    **_marks(
+        "C_alpha",
+        _FROZEN,
+        (
+            "nominal",
+            "current loop 0 ms",
+            "current loop 3 ms",
+            "torque skew +0.25 sample",
+            "torque skew -0.25 sample",
+            "mu_s/mu_d x0.85",
+            "mu_s/mu_d x1.15",
+            "C_theta, J_theta x0.7",
+            "C_theta, J_theta x1.3",
+            "epsilon x0.5",
+            "epsilon x2",
+        ),
+    ),
+    **_marks(
+        "C_beta",
+        _FROZEN,
+        (
+            "nominal",
+            "current loop 0 ms",
+            "current loop 3 ms",
+            "torque skew +0.25 sample",
+            "torque skew -0.25 sample",
+            "mu_s/mu_d x0.85",
+            "mu_s/mu_d x1.15",
+            "C_theta, J_theta x0.7",
+            "C_theta, J_theta x1.3",
+            "epsilon x0.5",
+            "epsilon x2",
+        ),
+    ),
+    **_marks(
+        "mu_d_alpha",
+        _STICK,
+        (
+            "velocity from the worm encoders",
+            "stick-slip (20 000-count link encoder)",
+        ),
+    ),
+    **_marks(
+        "mu_d_beta",
+        _STICK,
+        (
+            "velocity from the worm encoders",
+            "stick-slip (20 000-count link encoder)",
+        ),
+    ),
+    **_marks(
+        "C_alpha",
+        _STICK,
+        (
+            "velocity from the worm encoders",
+            "stick-slip (20 000-count link encoder)",
+        ),
+    ),
+    **_marks(
+        "C_beta",
+        _STICK,
+        (
+            "velocity from the worm encoders",
+            "stick-slip (20 000-count link encoder)",
+        ),
+    ),
+    **_marks("J_alpha", _STICK, ("stick-slip (20 000-count link encoder)",)),
+}
+
+
+@pytest.fixture(scope="module")
+def prior_file() -> ParameterFile:
+    return load_params(PRIOR)
+
+
+@pytest.fixture(scope="module")
+def results(prior_file: ParameterFile) -> dict[str, list[CellResult]]:
+    """Every cell at ``SEEDS``: the truth, both estimators, the sliding statistics."""
+    return {c.name: [run_cell(c, s, prior_file) for s in SEEDS] for c in MATRIX}
+
+
+def _cases(params: tuple[str, ...], failing: dict[tuple[str, str], str]) -> list:
+    out = []
+    for case in MATRIX:
+        for n in params:
+            why = failing.get((case.name, n))
+            marks = [pytest.mark.xfail(reason=why, strict=False)] if why else []
+            out.append(pytest.param(case, n, marks=marks, id=f"{case.name}-{n}"))
+    return out
+
+
+def test_xfail_marks_name_real_cells_and_parameters() -> None:
+    cells = {c.name for c in MATRIX}
+    assert all(c in cells and n in ESTIMATED for c, n in LS_FAILING_TODAY)
+
+
+def test_mu_ratio_is_the_ratio_against_the_priors(prior_file: ParameterFile) -> None:
+    p = prior_file.plant
+    for ratio in (0.85, 1.15):
+        t = Mismatch(mu_ratio=ratio).truth(p)
+        for worm in ("alpha", "beta"):
+            got = getattr(t, f"mu_s_{worm}") / getattr(t, f"mu_d_{worm}")
+            want = ratio * getattr(p, f"mu_s_{worm}") / getattr(p, f"mu_d_{worm}")
+            assert got == pytest.approx(want, rel=1e-12)
+
+
+@pytest.mark.parametrize("case", MATRIX, ids=[c.name for c in MATRIX])
+def test_cells_slide_as_labelled(results: dict[str, list[CellResult]], case: Mismatch) -> None:
+    for r in results[case.name]:
+        s = r.sliding
+        assert s["slow_share"] >= MIN_SLOW_SHARE, (r.seed, s, SLOW_SPEED)
+        if case.steady is True:
+            assert s["stops_per_s"] == 0.0 and s["stuck_share"] == 0.0, (r.seed, s)
+        elif case.steady is False:
+            assert s["stops_per_s"] >= MIN_STOPS_PER_S, (r.seed, s)
+
+
+@pytest.mark.parametrize(("case", "name"), _cases(ESTIMATED, LS_FAILING_TODAY))
+def test_least_squares_meets_the_criteria(
+    results: dict[str, list[CellResult]], case: Mismatch, name: str
+) -> None:
+    stats = summarize(results[case.name], "ls")
+    assert failures(case, stats, "ls", name) == [], stats[name]
+
+
+@pytest.mark.parametrize(("case", "name"), _cases(EKF_PARAMS, {}))
+def test_ekf_mu_d_std_covers_its_error(
+    results: dict[str, list[CellResult]], case: Mismatch, name: str
+) -> None:
+    stats = summarize(results[case.name], "ekf")
+    assert failures(case, stats, "ekf", name) == [], stats[name]
+    assert np.isfinite(stats[name]["rms_z"])
