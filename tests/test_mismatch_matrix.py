@@ -42,198 +42,25 @@ _FROZEN = "biased by the stale frozen Stribeck/link values, std without them (de
 _STICK = "stick-slip biases the equation error, plus the stale frozen values (deliverables 1-3)"
 
 
-def _marks(name: str, why: str, cells: tuple[str, ...]) -> dict[tuple[str, str], str]:
-    return {(c, name): why for c in cells}
+def _marks(names: tuple[str, ...], why: str, cells: tuple[str, ...]) -> dict:
+    return {(c, n): why for c in cells for n in names}
 
 
+_STEADY = tuple(c.name for c in MATRIX if c.steady)
+_STALLING = tuple(c.name for c in MATRIX if not c.steady)  # stick-slip on some seeds or all
+_DAMPED = ("mu_d_alpha", "mu_d_beta", "C_alpha", "C_beta")
 #: (cell, parameter) -> why today's least squares misses the criteria there: the
 #: pairs that failed at the 20-seed baseline (benchmarks/RESULTS.md, "Mismatch
 #: matrix", 2026-12-16) or at this file's seeds
 LS_FAILING_TODAY: dict[tuple[str, str], str] = {
-    **_marks(
-        "mu_s_alpha",
-        _STRIBECK,
-        (
-            "nominal",
-            "current loop 0 ms",
-            "current loop 3 ms",
-            "torque skew +0.25 sample",
-            "torque skew -0.25 sample",
-            "mu_s/mu_d x0.85",
-            "mu_s/mu_d x1.15",
-            "C_theta, J_theta x0.7",
-            "C_theta, J_theta x1.3",
-            "epsilon x0.5",
-            "epsilon x2",
-        ),
-    ),
-    **_marks(
-        "mu_s_beta",
-        _STRIBECK,
-        (
-            "nominal",
-            "current loop 0 ms",
-            "current loop 3 ms",
-            "torque skew +0.25 sample",
-            "torque skew -0.25 sample",
-            "mu_s/mu_d x0.85",
-            "mu_s/mu_d x1.15",
-            "C_theta, J_theta x0.7",
-            "C_theta, J_theta x1.3",
-            "epsilon x0.5",
-            "epsilon x2",
-        ),
-    ),
-    **_marks(
-        "mu_d_alpha",
-        _FROZEN,
-        (
-            "nominal",
-            "current loop 0 ms",
-            "current loop 3 ms",
-            "torque skew +0.25 sample",
-            "torque skew -0.25 sample",
-            "mu_s/mu_d x0.85",
-            "mu_s/mu_d x1.15",
-            "C_theta, J_theta x0.7",
-            "C_theta, J_theta x1.3",
-            "epsilon x0.5",
-            "epsilon x2",
-        ),
-    ),
-    **_marks(
-        "mu_d_beta",
-        _FROZEN,
-        (
-            "nominal",
-            "current loop 0 ms",
-            "current loop 3 ms",
-            "torque skew +0.25 sample",
-            "torque skew -0.25 sample",
-            "mu_s/mu_d x0.85",
-            "mu_s/mu_d x1.15",
-            "C_theta, J_theta x0.7",
-            "C_theta, J_theta x1.3",
-            "epsilon x0.5",
-            "epsilon x2",
-        ),
-    ),
-    **_marks(
-        "epsilon",
-        _STRIBECK,
-        (
-            "nominal",
-            "current loop 0 ms",
-            "current loop 3 ms",
-            "torque skew +0.25 sample",
-            "torque skew -0.25 sample",
-            "mu_s/mu_d x0.85",
-            "mu_s/mu_d x1.15",
-            "C_theta, J_theta x0.7",
-            "C_theta, J_theta x1.3",
-            "epsilon x0.5",
-            "epsilon x2",
-        ),
-    ),
-    **_marks(
-        "J_alpha",
-        _FROZEN,
-        (
-            "nominal",
-            "current loop 3 ms",
-            "torque skew +0.25 sample",
-            "torque skew -0.25 sample",
-            "mu_s/mu_d x0.85",
-            "mu_s/mu_d x1.15",
-            "C_theta, J_theta x1.3",
-            "epsilon x0.5",
-            "epsilon x2",
-        ),
-    ),
-    **_marks(
-        "J_beta",
-        _FROZEN,
-        (
-            "nominal",
-            "current loop 0 ms",
-            "current loop 3 ms",
-            "torque skew +0.25 sample",
-            "torque skew -0.25 sample",
-            "mu_s/mu_d x0.85",
-            "mu_s/mu_d x1.15",
-            "C_theta, J_theta x1.3",
-            "epsilon x0.5",
-            "epsilon x2",
-        ),
-    ),
-    **_marks(
-        "C_alpha",
-        _FROZEN,
-        (
-            "nominal",
-            "current loop 0 ms",
-            "current loop 3 ms",
-            "torque skew +0.25 sample",
-            "torque skew -0.25 sample",
-            "mu_s/mu_d x0.85",
-            "mu_s/mu_d x1.15",
-            "C_theta, J_theta x0.7",
-            "C_theta, J_theta x1.3",
-            "epsilon x0.5",
-            "epsilon x2",
-        ),
-    ),
-    **_marks(
-        "C_beta",
-        _FROZEN,
-        (
-            "nominal",
-            "current loop 0 ms",
-            "current loop 3 ms",
-            "torque skew +0.25 sample",
-            "torque skew -0.25 sample",
-            "mu_s/mu_d x0.85",
-            "mu_s/mu_d x1.15",
-            "C_theta, J_theta x0.7",
-            "C_theta, J_theta x1.3",
-            "epsilon x0.5",
-            "epsilon x2",
-        ),
-    ),
-    **_marks(
-        "mu_d_alpha",
-        _STICK,
-        (
-            "velocity from the worm encoders",
-            "stick-slip (20 000-count link encoder)",
-        ),
-    ),
-    **_marks(
-        "mu_d_beta",
-        _STICK,
-        (
-            "velocity from the worm encoders",
-            "stick-slip (20 000-count link encoder)",
-        ),
-    ),
-    **_marks(
-        "C_alpha",
-        _STICK,
-        (
-            "velocity from the worm encoders",
-            "stick-slip (20 000-count link encoder)",
-        ),
-    ),
-    **_marks(
-        "C_beta",
-        _STICK,
-        (
-            "velocity from the worm encoders",
-            "stick-slip (20 000-count link encoder)",
-        ),
-    ),
-    **_marks("J_alpha", _STICK, ("stick-slip (20 000-count link encoder)",)),
-}
+    **_marks(("mu_s_alpha", "mu_s_beta", "epsilon"), _STRIBECK, _STEADY),
+    **_marks(_DAMPED, _FROZEN, _STEADY),
+    **_marks(_DAMPED, _STICK, _STALLING),
+    **_marks(("J_alpha",), _FROZEN,
+             tuple(c for c in _STEADY if c not in ("current loop 0 ms", "C_theta, J_theta x0.7"))),
+    **_marks(("J_beta",), _FROZEN, tuple(c for c in _STEADY if c != "C_theta, J_theta x0.7")),
+    **_marks(("J_alpha",), _STICK, ("stick-slip (20 000-count link encoder)",)),
+}  # fmt: skip
 
 
 @pytest.fixture(scope="module")
