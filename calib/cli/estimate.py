@@ -34,7 +34,7 @@ def estimate_command(
     logs: Annotated[list[Path], typer.Argument(help="motion logs")],
     map: Annotated[Path | None, typer.Option("--map", help="mapping file (YAML)")] = None,
     prior: Annotated[Path, typer.Option(help="prior parameter file")] = DEFAULT_PARAMS,
-    estimator: Annotated[str, typer.Option(help="ls, ekf or both")] = "ls",
+    estimator: Annotated[str, typer.Option(help="ls, ekf, both or oe")] = "ls",
     as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
 ) -> None:
     """Estimate friction, inertia and damping with std, identified flags and diagnostics."""

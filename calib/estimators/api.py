@@ -10,12 +10,13 @@ import numpy as np
 from calib.estimators.breakaway import BreakawayEstimator
 from calib.estimators.ekf import TRACKED, DriftEKF
 from calib.estimators.least_squares import LeastSquaresEstimator
+from calib.estimators.output_error import OutputErrorEstimator
 from calib.estimators.parameters import ESTIMATED
 from calib.estimators.runup import CONTEXT_REL, RunupEstimator
 from calib.io.run import Run
 from calib.model.params import PlantParams
 
-ESTIMATORS = ("ls", "ekf", "both")
+ESTIMATORS = ("ls", "ekf", "both", "oe")
 
 
 def _clean(x: float) -> float | None:
@@ -27,7 +28,8 @@ def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls") -> 
 
     ``ls``: least squares; ``ekf``: the drift filter (friction only, see its
     reasons); ``both``: least squares, with the filter's final friction and its
-    trajectories under ``diagnostics["ekf"]``. A parameter not identified keeps
+    trajectories under ``diagnostics["ekf"]``; ``oe``: output error over short
+    windows (``OutputErrorEstimator``), cross-checked against least squares. A parameter not identified keeps
     the prior value and ``reasons`` says why.
     """
     if estimator not in ESTIMATORS:
@@ -54,6 +56,8 @@ def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls") -> 
             out["cov_names"] = [ls.cov_names_[k] for k in keep]
     if estimator in ("ls", "both"):
         _with_breakaway(out, runs, prior)
+    if estimator == "oe":
+        _output_error(out, runs, prior)
     if estimator in ("ekf", "both"):
         ekf = DriftEKF().fit(runs, prior)
         ekf_summary = {
@@ -81,6 +85,23 @@ def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls") -> 
                 if not out["identified"][n]:
                     out["reasons"].setdefault(n, "not estimated by the EKF (use ls or both)")
     return out
+
+
+def _output_error(out: dict[str, Any], runs: Sequence[Run], prior: PlantParams) -> None:
+    """``oe``: the multiple-shooting output-error fit, started from least squares.
+
+    Least squares gives the start and the cross-check (``diagnostics["oe"]
+    ["cross_check"]``: per parameter both identify, the difference in combined std).
+    """
+    ls = LeastSquaresEstimator().fit(runs, prior)
+    oe = OutputErrorEstimator().fit(runs, prior, reference=ls)
+    out["params"] = dict(oe.params_)
+    out["std"] = {n: _clean(oe.std_[n]) for n in ESTIMATED}
+    out["identified"] = dict(oe.identified_)
+    out["reasons"] = dict(oe.reasons_)
+    out["diagnostics"]["oe"] = {**oe.diagnostics_, "identified": dict(oe.identified_)}
+    if oe.cov_ is not None:
+        out["cov"], out["cov_names"] = oe.cov_.tolist(), list(oe.cov_names_)
 
 
 def _with_breakaway(out: dict[str, Any], runs: Sequence[Run], prior: PlantParams) -> None:

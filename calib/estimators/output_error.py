@@ -1,0 +1,668 @@
+"""Short-horizon output-error estimate of the plant (multiple shooting).
+
+``OutputErrorEstimator(...).fit(runs, prior)``, scikit-learn style, as
+:class:`~calib.estimators.least_squares.LeastSquaresEstimator`: ``params_``,
+``std_``, ``cov_``, ``cov_names_``, ``identified_``, ``reasons_``, ``diagnostics_``.
+
+The plant alone (eq 7 with stiction: the simulator's compiled ``_plant_step``,
+no physics retyped here) is driven by the logged motor and user torques over
+short windows (``window_s``), each started from the logged state and restarted
+at the next one, so that no error accumulates. No model of the rig's controller
+is needed: its torques are inputs. Windows start either at rest (no encoder
+count for ``rest_s``: speed 0, the breakaway is simulated with ``mu_s``) or
+moving, one sample before a count crossing (speed from the Gaussian
+differentiator, refined per window as a nuisance parameter).
+
+The simulated worm angles are compared with the encoders at their count
+crossings, where a quantized angle is exact (``runup.py``): at the crossing
+time the angle is on the count boundary. Each channel's start angle inside its
+count is eliminated per window (variable projection, clipped to the count the
+encoder showed). The residual weight carries the crossing's timing (one sample),
+and the torque channels' noise integrated twice over the window. The covariance
+is the Newey-West (HAC) sandwich over a window's residuals (``hac_covariance``):
+the residuals of one window share the integrated noise. docs/estimators.md,
+"Output error, multiple shooting"; tests/test_output_error.py.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+from threadpoolctl import threadpool_limits
+
+from calib.estimators.derivatives import differentiate, noise_gain
+from calib.estimators.least_squares import (
+    LeastSquaresEstimator,
+    _null_direction,
+    hac_covariance,
+    robust_noise,
+)
+from calib.estimators.parameters import BOUNDS, ESTIMATED
+from calib.io.run import Run
+from calib.model import mechanics
+from calib.model.params import PlantParams
+from calib.sim import kernel as kn
+from calib.sim.simulate import plant_vector
+
+#: the parameters the output error fits; J_theta and C_theta are ~1 % of the
+#: reflected worm terms (docs/estimators.md, "Identifiability") and stay at the prior
+FITTED: tuple[str, ...] = (
+    "mu_s_alpha", "mu_s_beta", "mu_d_alpha", "mu_d_beta", "epsilon",
+    "J_alpha", "J_beta", "C_alpha", "C_beta",
+)  # fmt: skip
+NOT_IDENTIFIABLE = ("J_theta", "C_theta")
+
+#: relative finite-difference steps (of the value; epsilon of its log). The plant
+#: steps at 12 kHz and a breakaway moves by whole steps: differences much finer
+#: than that see a rough cost
+DIFF_STEP = {"mu_s_alpha": 2e-3, "mu_s_beta": 2e-3, "mu_d_alpha": 2e-4, "mu_d_beta": 2e-4,
+             "epsilon": 1e-2, "J_alpha": 2e-3, "J_beta": 2e-3, "C_alpha": 1e-2,
+             "C_beta": 1e-2}  # fmt: skip
+
+
+@njit(cache=True)
+def _shoot(P, nsub, rate, tu, tma, tmb, k0, length, v0, offs, out_a, out_b):  # pragma: no cover
+    """Simulate every window from its own start; worm angles (rad) at each sample.
+
+    Window ``w`` starts at sample ``k0[w]`` at link speed ``v0[w]`` (rad/s), both
+    flanks leading (case I), angles 0; the torques of row k are held over the
+    period, ``tau_u`` is interpolated between samples. ``out_*[offs[w] + j]`` is the
+    worm angle at sample ``k0[w] + j``, ``j = 0 .. length[w]``.
+    """
+    tg = np.tan(P[kn.GAMMA])
+    n_a = P[kn.R_TH] / (P[kn.R_A] * tg)
+    n_b = P[kn.R_TH] / (P[kn.R_B] * tg)
+    gap = P[kn.BACKLASH]
+    dt = 1.0 / (rate * nsub)
+    st = np.zeros(8)
+    frc = np.zeros(2)
+    for w in range(k0.size):
+        st[:] = 0.0
+        st[kn.X_THD] = v0[w]
+        st[kn.X_PAD] = n_a * v0[w]
+        st[kn.X_PBD] = n_b * v0[w]
+        st[kn.X_CA] = 1.0
+        st[kn.X_CB] = 1.0
+        o = offs[w]
+        for j in range(length[w]):
+            out_a[o + j] = st[kn.X_PA]
+            out_b[o + j] = st[kn.X_PB]
+            i = k0[w] + j
+            for sub in range(nsub):
+                u = tu[i] + (sub / nsub) * (tu[i + 1] - tu[i])
+                kn._plant_step(st, frc, P, u, tma[i], tmb[i], dt, n_a, n_b, gap, False)
+        out_a[o + length[w]] = st[kn.X_PA]
+        out_b[o + length[w]] = st[kn.X_PB]
+
+
+@dataclass
+class _Windows:
+    """The selected windows over the concatenated runs, and their crossings."""
+
+    chosen: list  # (start, length, speed, speed std, moving, direction)
+    k0: NDArray[np.int64]  # first sample (into the concatenated arrays)
+    length: NDArray[np.int64]  # samples simulated
+    offs: NDArray[np.int64]  # start of each window's trajectory in the output arrays
+    v0: NDArray[np.float64]  # differentiator speed at the start, rad/s (0: at rest)
+    sigma_v0: NDArray[np.float64]  # its std, rad/s
+    moving: NDArray[np.bool_]  # started moving (speed a nuisance) or at rest
+    slow: NDArray[np.bool_]  # in the Stribeck region (|speed| < STRIBECK_SPEED)
+    # per (window, channel) group of crossings: window, channel (0 alpha, 1 beta),
+    # feasible start angle [lo, hi] (rad at the worm, relative to the encoder's start)
+    g_window: NDArray[np.int64]
+    g_chan: NDArray[np.int64]
+    g_lo: NDArray[np.float64]
+    g_hi: NDArray[np.float64]
+    # per crossing: its group, time in samples from the window start, boundary (rad at
+    # the worm, relative to the encoder's start) and the timing std (rad at the worm)
+    c_group: NDArray[np.int64]
+    c_t: NDArray[np.float64]
+    c_level: NDArray[np.float64]
+    c_sigma_t: NDArray[np.float64]
+    # per group: the encoder's last count (relative), for the end-of-window check
+    g_end_lo: NDArray[np.float64]
+    tu: NDArray[np.float64]
+    tma: NDArray[np.float64]
+    tmb: NDArray[np.float64]
+    sigma_a: float  # white link acceleration noise per sample from the torques, rad/s^2
+    period: float
+    res: float  # worm encoder count, rad at the worm
+    ratio: tuple[float, float]  # N_alpha, N_beta
+
+
+#: a window whose mean squared residual at the first fit exceeds this many times the
+#: median is dropped (3x the typical rms: the plant cannot follow it)
+OUTLIER = 9.0
+
+#: evaluations of the first, short fit after which outlying windows are dropped
+REJECT_NFEV = 6
+
+#: link speed (rad/s) below which friction is on the Stribeck curve (MODEL.md)
+STRIBECK_SPEED = 0.006
+
+
+def _monotone(x: NDArray[np.float64]) -> int:
+    """+1 / -1 if every change of ``x`` has that sign, 0 if none or both."""
+    d = np.sign(np.diff(x))
+    d = d[d != 0]
+    if d.size == 0 or not (np.all(d > 0) or np.all(d < 0)):
+        return 0
+    return int(d[0])
+
+
+@dataclass
+class OutputErrorEstimator:
+    """Multiple-shooting output-error fit of the plant (module docstring).
+
+    Args:
+        window_s: simulated horizon per window, s. 0.25 s: long enough that 1 % of
+            ``mu_d`` moves the end of a window by ~3 counts and a breakaway's run-up
+            (friction falling to ``mu_d`` over ~0.1 s) is inside it; short enough
+            that the torque noise integrated twice stays below half a count.
+        rest_s: no count change for this long before a window's start: at rest.
+        pre_rest_s: rest simulated before the first crossing of a breakaway window.
+        max_windows: budget of windows (speed): rest-start windows first, then the
+            slow moving ones, then fast ones, each spread evenly over the log.
+        max_crossings: crossings kept per channel and window (evenly thinned: a fast
+            window crosses hundreds, which share the window's integrated noise).
+        min_speed: link speed (rad/s) a moving window must have at its start.
+        sigma_s: width of the Gaussian differentiator for the start speed, s.
+        max_rel_std: relative std above which a parameter is not identified.
+        frozen: parameters kept at the prior from the start.
+        max_nfev: cap on the optimizer's evaluations.
+        substeps: plant steps per sample (20: the simulator's 12 kHz at 600 Hz).
+    """
+
+    window_s: float = 0.25
+    rest_s: float = 0.1
+    pre_rest_s: float = 0.1
+    max_windows: int = 400
+    max_crossings: int = 16
+    min_speed: float = 3e-4
+    sigma_s: float = 0.03
+    max_rel_std: float = 0.25
+    frozen: tuple[str, ...] = ()
+    max_nfev: int = 60
+    substeps: int = 20
+    fit_start_speed: bool = True
+    steady_tol: float = 0.15
+    verbose: int = 0
+
+    params_: dict[str, float] = field(init=False, default_factory=dict)
+    std_: dict[str, float] = field(init=False, default_factory=dict)
+    cov_: NDArray[np.float64] | None = field(init=False, default=None)
+    cov_names_: list[str] = field(init=False, default_factory=list)
+    identified_: dict[str, bool] = field(init=False, default_factory=dict)
+    reasons_: dict[str, str] = field(init=False, default_factory=dict)
+    diagnostics_: dict[str, Any] = field(init=False, default_factory=dict)
+
+    # ------------------------------------------------------------------ data
+    def _windows(self, runs: Sequence[Run], prior: PlantParams) -> _Windows | None:
+        tus, tmas, tmbs, eas, ebs = [], [], [], [], []
+        starts: list[tuple[int, int, float, float, bool]] = []
+        su, sm = [], []
+        res_all, period = [], None
+        base = 0
+        for run in runs:
+            d = run.data
+            if not {"phi_alpha", "phi_beta", "tau_m_alpha", "tau_m_beta"} <= set(d.columns):
+                continue
+            dt = run.period
+            period = dt if period is None else period
+            n = len(d)
+            tus.append(d["tau_u"].to_numpy())
+            tmas.append(d["tau_m_alpha"].to_numpy())
+            tmbs.append(d["tau_m_beta"].to_numpy())
+            su.append(max(robust_noise(tus[-1]), 1e-4))
+            sm.append(max(robust_noise(tmas[-1]), robust_noise(tmbs[-1]), 1e-5))
+            ea, eb = d["phi_alpha"].to_numpy(), d["phi_beta"].to_numpy()
+            eas.append(ea)
+            ebs.append(eb)
+            steps = np.abs(np.diff(np.r_[ea, eb]))
+            res_all.append(float(np.min(steps[steps > 1e-15])) if np.any(steps > 1e-15) else 0.0)
+            kin = differentiate(run, prior, self.sigma_s)
+            # a third of the width: where it differs, the speed changes within the
+            # Gaussian (chatter, stick-slip) and the wide one is no start state
+            fine = differentiate(run, prior, self.sigma_s / 3).theta_dot
+            sig_f = kin.resolution / np.sqrt(12.0) * noise_gain(self.sigma_s / 3 / dt, 1) / dt
+            sig_v = kin.resolution / np.sqrt(12.0) * noise_gain(self.sigma_s / dt, 1) / dt
+            changed = np.r_[False, (np.diff(ea) != 0) | (np.diff(eb) != 0)]
+            length = round(self.window_s / dt)
+            rest_n, pre_n = round(self.rest_s / dt), round(self.pre_rest_s / dt)
+            for seg in run.segments():
+                a, b = seg.start, seg.stop
+                ch = np.flatnonzero(changed[a:b]) + a
+                if ch.size < 2:
+                    continue
+                # at rest: the first change after rest_s without one; window starts pre_n
+                # samples before it (still at rest)
+                gaps = np.diff(ch)
+                for k in ch[1:][gaps > rest_n + pre_n]:
+                    s0 = int(k - pre_n)
+                    if s0 + length + 1 <= b:
+                        starts.append((base + s0, length, 0.0, 0.0, False))
+                # moving: a grid of window starts, each moved to one sample before the
+                # next crossing, so that one channel's angle is pinned at once
+                for g in range(a, b - length - 1, length):
+                    j = int(np.searchsorted(ch, g + 1))
+                    if j >= ch.size or ch[j] - g > length // 4:
+                        continue
+                    s0 = int(ch[j] - 1)
+                    v = kin.theta_dot[s0]
+                    if s0 + length + 1 > b or not kin.valid[s0] or abs(v) < self.min_speed:
+                        continue
+                    if not self.fit_start_speed and abs(fine[s0] - v) > (
+                            self.steady_tol * abs(v) + 3.0 * sig_f):  # fmt: skip
+                        continue  # not steady: the start speed is not known
+                    starts.append((base + s0, length, float(v), float(sig_v), True))
+            base += n
+        if not starts:
+            return None
+        res = float(np.min(res_all))
+        tu, tma, tmb = np.concatenate(tus), np.concatenate(tmas), np.concatenate(tmbs)
+        ea_all, eb_all = np.concatenate(eas), np.concatenate(ebs)
+        chosen = self._budget(starts, ea_all, eb_all)
+        self._context = (ea_all, eb_all, tu, tma, tmb, prior, res, float(np.median(su)),
+                         float(np.median(sm)), float(period))  # fmt: skip
+        return self._crossings(chosen, *self._context)
+
+    def _budget(self, starts: list, ea: NDArray, eb: NDArray) -> list:
+        """Non-overlapping windows in one direction, within ``max_windows``.
+
+        Rest starts (breakaways: ``mu_s``) first, then the slow moving windows
+        (the Stribeck curve: ``mu_s``, ``epsilon``), then the fast ones, each class
+        thinned evenly over the log.
+        """
+        ok = []
+        for s in starts:
+            s0, n = s[0], s[1]
+            da, db = _monotone(ea[s0 : s0 + n + 1]), _monotone(eb[s0 : s0 + n + 1])
+            if da == 0 or da != db or (s[4] and np.sign(s[2]) != da):
+                continue  # no motion, a reversal, or the worms and the speed disagree
+            ok.append((*s, da))
+        rest = [s for s in ok if not s[4]]
+        slow = [s for s in ok if s[4] and abs(s[2]) < STRIBECK_SPEED]
+        fast = [s for s in ok if s[4] and abs(s[2]) >= STRIBECK_SPEED]
+        chosen: list = []
+        taken = np.zeros(ea.size, dtype=bool)
+        left = self.max_windows
+        for group in (rest, slow, fast):
+            share = left if group is fast else min(len(group), left // 2 if group is rest else left)
+            picks = group
+            if len(group) > share:
+                picks = [group[i] for i in np.linspace(0, len(group) - 1, share).round().astype(int)]
+            for s in picks:
+                if left <= 0 or taken[s[0] : s[0] + s[1] + 1].any():
+                    continue
+                taken[s[0] : s[0] + s[1] + 1] = True
+                chosen.append(s)
+                left -= 1
+        chosen.sort(key=lambda s: s[0])
+        return chosen
+
+    def _crossings(self, chosen, ea, eb, tu, tma, tmb, prior, res, s_u, s_m, period):
+        """Crossings of each channel in each window (module docstring)."""
+        k0 = np.array([s[0] for s in chosen], dtype=np.int64)
+        length = np.array([s[1] for s in chosen], dtype=np.int64)
+        offs = np.r_[0, np.cumsum(length + 1)[:-1]].astype(np.int64)
+        g_w, g_c, g_lo, g_hi, g_end = [], [], [], [], []
+        c_g, c_t, c_l, c_s = [], [], [], []
+        for w, s in enumerate(chosen):
+            s0, n, v = s[0], s[1], s[2]
+            for c, e in enumerate((ea, eb)):
+                x = e[s0 : s0 + n + 1] - e[s0]
+                j = np.flatnonzero(np.diff(x) != 0) + 1
+                grp = len(g_w)
+                g_w.append(w)
+                g_c.append(c)
+                g_lo.append(0.0)
+                g_hi.append(res)  # the angle is somewhere in the count it showed
+                g_end.append(float(x[-1]))
+                if j.size > self.max_crossings:
+                    j = j[np.linspace(0, j.size - 1, self.max_crossings).round().astype(int)]
+                up = x[j] > x[j - 1]
+                # the first boundary crossed in the period: above the old count going up,
+                # the old count's floor going down
+                level = np.where(up, x[j - 1] + res, x[j - 1])
+                # crossing within the period: uniform, std T/sqrt(12), times the speed
+                # (the run-up's measured ratio of a count to the interval between counts)
+                gaps = np.diff(np.r_[0, j])
+                speed = np.maximum(res / np.maximum(gaps, 1), abs(v) * prior.N * period)
+                c_g.extend([grp] * j.size)
+                c_t.extend((j - 0.5).tolist())
+                c_l.extend(level.tolist())
+                c_s.extend((np.asarray(speed) / np.sqrt(12.0)).tolist())
+        # white link acceleration noise from the torque channels through eq (7)
+        da, db = mechanics.deltas_of(prior, 0.01, 1.0)
+        k_a = prior.r_theta / (da * prior.r_alpha)
+        k_b = prior.r_theta / (db * prior.r_beta)
+        j_t = abs(float(mechanics.J_T_of(prior, 0.01, 1.0)))
+        sigma_a = float(np.sqrt(s_u**2 + (k_a * s_m) ** 2 + (k_b * s_m) ** 2) / j_t)
+        return _Windows(
+            chosen, k0, length, offs,
+            np.array([s[2] for s in chosen]), np.array([s[3] for s in chosen]),
+            np.array([s[4] for s in chosen]), np.array([abs(s[2]) < STRIBECK_SPEED for s in chosen]),
+            np.array(g_w, dtype=np.int64), np.array(g_c, dtype=np.int64),
+            np.array(g_lo), np.array(g_hi), np.array(c_g, dtype=np.int64), np.array(c_t),
+            np.array(c_l), np.array(c_s), np.array(g_end),
+            np.ascontiguousarray(tu), np.ascontiguousarray(tma), np.ascontiguousarray(tmb),
+            sigma_a, period, res, (prior.N, prior.N_beta),
+        )  # fmt: skip
+
+    # ------------------------------------------------------------------ model
+    def _residual_fn(self, win: _Windows, prior: PlantParams, free: list[str],
+                     base: PlantParams):  # fmt: skip
+        """``fun(x)``: weighted residuals; ``x`` = free parameters (scaled) then the
+        moving windows' start speeds (as a factor on the differentiator's)."""
+        T = win.period
+        nsub = self.substeps
+        rate = 1.0 / T
+        # start speeds fitted where the differentiator cannot be trusted: slow
+        # sliding (it oscillates within a count); fast windows start at its value
+        mov = np.flatnonzero(win.moving & self.fit_start_speed)
+        fixed_v = np.where(win.moving & ~np.isin(np.arange(win.k0.size), mov), win.sigma_v0, 0.0)
+        n_c = np.asarray(win.ratio)
+        chan = win.g_chan[win.c_group]
+        wind = win.g_window[win.c_group]
+        pos = win.offs[wind] + win.c_t
+        i0 = np.floor(pos).astype(np.int64)
+        i1 = np.minimum(i0 + 1, int(win.offs[-1] + win.length[-1]))
+        frac = pos - i0
+        # integrated torque noise (rad at the worm) at each crossing and window end
+        t_c = win.c_t * T
+        proc = n_c[chan] ** 2 * win.sigma_a**2 * T * t_c**3 / 3.0
+        v_err = (n_c[chan] * fixed_v[wind] * t_c) ** 2
+        sigma = np.sqrt(win.c_sigma_t**2 + proc + v_err + (0.01 * win.res) ** 2)
+        w = 1.0 / sigma**2
+        n_g = win.g_window.size
+        t_end = win.length[win.g_window] * T
+        end_idx = win.offs[win.g_window] + win.length[win.g_window]
+        sigma_end = np.sqrt(win.res**2 / 12.0 + n_c[win.g_chan] ** 2 * (win.sigma_a**2 * T
+                            * t_end**3 / 3.0 + (fixed_v[win.g_window] * t_end) ** 2))  # fmt: skip
+        # the start speed's prior: loose (the speed itself). Slow sliding under
+        # velocity feedback oscillates within a count (0.0005 to 0.009 rad/s in
+        # 20 ms, measured), which the 30 ms Gaussian averages: its speed was 4x the
+        # true one at some starts, and a window from it ran 30 counts ahead
+        v_sig = np.maximum(win.sigma_v0[mov], np.abs(win.v0[mov]))
+        wsum = np.bincount(win.c_group, weights=w, minlength=n_g)
+        total = int(win.offs[-1] + win.length[-1] + 1)
+        out_a, out_b = np.zeros(total), np.zeros(total)
+        n_free = len(free)
+
+        def fun(x: NDArray[np.float64]) -> NDArray[np.float64]:
+            p = self._plant(base, free, x[:n_free], prior)
+            v0 = win.v0.copy()
+            v0[mov] = win.v0[mov] * x[n_free:]
+            _shoot(plant_vector(p), nsub, rate, win.tu, win.tma, win.tmb, win.k0,
+                   win.length, v0, win.offs, out_a, out_b)  # fmt: skip
+            y = np.where(chan == 0, out_a[i0], out_b[i0]) * (1.0 - frac) + np.where(
+                chan == 0, out_a[i1], out_b[i1]) * frac  # fmt: skip
+            # each channel's start angle inside its count: weighted mean, clipped (VP)
+            num = np.bincount(win.c_group, weights=w * (win.c_level - y), minlength=n_g)
+            o = np.where(wsum > 0, num / np.where(wsum > 0, wsum, 1.0), 0.5 * (win.g_lo + win.g_hi))
+            o = np.clip(o, win.g_lo, win.g_hi)
+            r_c = (o[win.c_group] + y - win.c_level) / sigma
+            # the window's end: the angle inside the count the encoder shows then
+            z = o + np.where(win.g_chan == 0, out_a[end_idx], out_b[end_idx])
+            r_e = (z - np.clip(z, win.g_end_lo, win.g_end_lo + win.res)) / sigma_end
+            r_v = (x[n_free:] - 1.0) * np.abs(win.v0[mov]) / v_sig
+            return np.concatenate([r_c, r_e, r_v])
+
+        # rows per window, for the sparsity pattern and the HAC ordering
+        rows_w = np.concatenate([wind, win.g_window, mov])
+        return fun, rows_w, mov
+
+    @staticmethod
+    def _plant(base: PlantParams, free: list[str], x: NDArray[np.float64],
+               prior: PlantParams) -> PlantParams:  # fmt: skip
+        """Scaled free vector -> plant: values over the prior's, epsilon as its log."""
+        values = {}
+        for n, v in zip(free, x, strict=True):
+            ref = float(getattr(prior, n))
+            values[n] = ref * float(np.exp(v)) if n == "epsilon" else ref * float(v)
+        return base.with_values(**values)
+
+    # ------------------------------------------------------------------ fit
+    def fit(self, runs: Sequence[Run], prior: PlantParams,
+            reference: Any = None) -> OutputErrorEstimator:  # fmt: skip
+        """Estimate from ``runs`` starting at (and falling back to) ``prior``.
+
+        ``reference``: another estimate (an estimator with ``params_``, ``std_``,
+        ``identified_``, or the dict of ``api.estimate``), e.g. least squares; the
+        differences in combined std go to ``diagnostics_["cross_check"]``.
+        """
+        with threadpool_limits(limits=1, user_api="blas"):
+            if reference is None:  # a quick equation-error fit: the start only
+                reference = LeastSquaresEstimator(
+                    quantization_check=False, timing_check=False, cross_validate=False,
+                    stribeck_check=False, method_bias=False).fit(runs, prior)  # fmt: skip
+                quick = True
+            else:
+                quick = False
+            self._fit(runs, prior, _start(reference, prior))
+        if not quick:
+            self.diagnostics_["cross_check"] = cross_check(reference, self)
+        return self
+
+    def _fit(self, runs: Sequence[Run], prior: PlantParams, start: PlantParams) -> None:
+        self.params_ = {n: float(getattr(prior, n)) for n in ESTIMATED}
+        self.std_ = dict.fromkeys(ESTIMATED, float("nan"))
+        self.identified_ = dict.fromkeys(ESTIMATED, False)
+        self.cov_, self.cov_names_ = None, []
+        self.reasons_ = {n: "not identifiable from motion (~1 % of the reflected worm terms)"
+                         for n in NOT_IDENTIFIABLE}  # fmt: skip
+        self.reasons_.update({n: "frozen by the caller" for n in self.frozen if n in FITTED})
+        win = self._windows(runs, prior)
+        if win is None:
+            for n in FITTED:
+                self.reasons_.setdefault(n, "no usable window (needs both worm encoders and "
+                                            "both motor torques, and motion)")  # fmt: skip
+            self.diagnostics_ = {"windows": 0}
+            return
+        frozen = set(self.frozen)
+        estimate = start
+        x_prev: dict[str, float] = {}
+        rejected = 0
+        speeds: dict[int, float] = {}
+        for _round in range(len(FITTED) + 1):
+            free = [n for n in FITTED if n not in frozen]
+            if not free:
+                break
+            # the first round is short: only to find the windows the plant cannot follow
+            nfev = REJECT_NFEV if _round == 0 else self.max_nfev
+            sol, cov, rows_w, mov = self._solve(win, prior, estimate, free, x_prev, speeds, nfev)
+            estimate = self._plant(estimate, free, sol.x[: len(free)], prior)
+            x_prev = dict(zip(free, sol.x[: len(free)], strict=True))
+            speeds.update(zip(win.k0[mov].tolist(), sol.x[len(free) :].tolist(), strict=True))
+            if _round == 0:
+                # windows the plant cannot follow even at the fit (a breakaway at the
+                # hold-to-leader switch, where the current's shape within the period
+                # decides the onset) would pull the rest: drop them once, refit
+                ms = np.bincount(rows_w, weights=sol.fun**2) / np.bincount(rows_w)
+                keep = ms <= OUTLIER * np.median(ms)
+                rejected = int((~keep).sum())
+                win = self._crossings([c for c, k in zip(win.chosen, keep, strict=True)
+                                       if k], *self._context)  # fmt: skip
+                continue
+            std = self._std(estimate, free, sol.x, cov)
+            jac = sol.jac[:, : len(free)]
+            jac = jac.toarray() if hasattr(jac, "toarray") else np.asarray(jac)
+            worst = _null_direction(jac, free, free, np.asarray(sol.x[: len(free)]))
+            for n in [] if worst else free:
+                v = getattr(estimate, n)
+                lo, hi = BOUNDS[n]
+                if not lo + 1e-3 * (hi - lo) < v < hi - 1e-3 * (hi - lo):
+                    worst = (n, np.inf, f"ran onto its bound {BOUNDS[n]}")
+                    break
+                rel = std[n] / abs(v)
+                if not np.isfinite(rel) or rel > self.max_rel_std:
+                    if worst is None or rel > worst[1]:
+                        worst = (n, rel, f"relative std {rel:.2g} > {self.max_rel_std:g}")
+            if worst is None:
+                break
+            n, _, why = worst
+            frozen.add(n)
+            self.reasons_[n] = f"{why}: the windows do not pin it down"
+            estimate = estimate.with_values(**{n: getattr(prior, n)})
+            x_prev.pop(n, None)
+            free = []
+        self._win = win
+        if free:
+            self._store(estimate, free, std, cov, sol, win, mov)
+            self.diagnostics_["windows_rejected"] = rejected
+        else:
+            self.diagnostics_ = {"windows": int(win.k0.size)}
+
+    def _solve(self, win: _Windows, prior: PlantParams, start: PlantParams, free: list[str],
+               x_prev: Mapping[str, float], speeds: dict[int, float], max_nfev: int):  # fmt: skip
+        fun, rows_w, mov = self._residual_fn(win, prior, free, prior.with_values(
+            **{n: getattr(start, n) for n in FITTED if n not in free}))  # fmt: skip
+        x0, lo, hi, steps = [], [], [], []
+        for n in free:
+            ref = float(getattr(prior, n))
+            b_lo, b_hi = BOUNDS[n]
+            if n == "epsilon":
+                x0.append(x_prev.get(n, float(np.log(start.epsilon / ref))))
+                lo.append(np.log(b_lo / ref))
+                hi.append(np.log(b_hi / ref))
+            else:
+                x0.append(x_prev.get(n, float(getattr(start, n)) / ref))
+                lo.append(b_lo / ref)
+                hi.append(b_hi / ref)
+            steps.append(DIFF_STEP[n])
+        m = mov.size
+        x0 = np.r_[x0, [speeds.get(int(win.k0[w]), 1.0) for w in mov]]
+        lo = np.r_[lo, np.zeros(m)]
+        hi = np.r_[hi, np.full(m, 5.0)]
+        x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
+        steps = np.r_[steps, np.full(m, 1e-3)]
+        n_free = len(free)
+        col = np.full(win.k0.size, -1)
+        col[mov] = np.arange(m)
+        r_idx = np.flatnonzero(col[rows_w] >= 0)
+        c_idx = n_free + col[rows_w[r_idx]]
+        last: dict[str, Any] = {}
+
+        def f(x: NDArray[np.float64]) -> NDArray[np.float64]:
+            last["x"], last["f"] = x.copy(), fun(x)
+            return last["f"]
+
+        def jac(x: NDArray[np.float64]) -> NDArray[np.float64]:
+            """Forward differences: one simulation per plant parameter, one for every
+            start speed at once (each touches only its own window's rows)."""
+            f0 = last["f"] if "x" in last and np.array_equal(last["x"], x) else fun(x)
+            out = np.zeros((f0.size, x.size))
+            for k in range(n_free):
+                h = steps[k] * max(1.0, abs(x[k]))
+                h = h if x[k] + h <= hi[k] else -h
+                xp = x.copy()
+                xp[k] += h
+                out[:, k] = (fun(xp) - f0) / h
+            if m:
+                h = np.where(x[n_free:] + steps[n_free:] <= hi[n_free:], 1.0, -1.0) * steps[n_free:]
+                xp = x.copy()
+                xp[n_free:] += h
+                d = fun(xp) - f0
+                out[r_idx, c_idx] = d[r_idx] / h[c_idx - n_free]
+            return out
+
+        sol = least_squares(f, x0, jac=jac, bounds=(lo, hi), max_nfev=max_nfev,
+                            ftol=1e-8, xtol=1e-8, method="trf", tr_solver="exact",
+                            verbose=self.verbose)  # fmt: skip
+        # HAC: rows in time order (windows sorted), lags over one window's residuals
+        order = np.argsort(rows_w, kind="stable")
+        jac = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
+        lags = int(np.max(np.bincount(rows_w)))
+        cov_full = hac_covariance(jac[order], sol.fun[order], lags)
+        self._rows_w = rows_w
+        return sol, cov_full[:n_free, :n_free], rows_w, mov
+
+    @staticmethod
+    def _std(est: PlantParams, free: list[str], x: NDArray, cov: NDArray) -> dict[str, float]:
+        """Std in plant units: ``value = prior x`` (epsilon: ``prior exp(x)``)."""
+        out = {}
+        for k, n in enumerate(free):
+            sd = float(np.sqrt(max(cov[k, k], 0.0)))
+            v = float(getattr(est, n))
+            out[n] = v * sd if n == "epsilon" else v / x[k] * sd if x[k] else np.inf
+        return out
+
+    def _store(self, est: PlantParams, free: list[str], std: dict[str, float],
+               cov: NDArray | None, sol, win: _Windows, mov: NDArray) -> None:  # fmt: skip
+        for n in free:
+            self.params_[n] = float(getattr(est, n))
+            self.std_[n] = std[n]
+            self.identified_[n] = True
+            self.reasons_.pop(n, None)
+        if cov is not None and free:
+            x = sol.x[: len(free)]
+            scale = np.array([float(getattr(est, n)) if n == "epsilon"
+                              else float(getattr(est, n)) / x[k] for k, n in enumerate(free)])  # fmt: skip
+            self.cov_ = cov * np.outer(scale, scale)
+            self.cov_names_ = list(free)
+        n_c = int(win.c_group.size)
+        r = sol.fun
+        self.diagnostics_ = {
+            "windows": int(win.k0.size),
+            "windows_at_rest": int((~win.moving).sum()),
+            "windows_slow": int((win.moving & win.slow).sum()),
+            "window_s": self.window_s,
+            "crossings": n_c,
+            "residual_var_crossings": float(np.mean(r[:n_c] ** 2)) if n_c else None,
+            "start_speed_factor": {
+                "median": float(np.median(sol.x[len(free):])) if mov.size else None,
+                "spread": float(np.std(sol.x[len(free):])) if mov.size else None,
+            },
+            "optimizer": {"status": int(sol.status), "nfev": int(sol.nfev),
+                          "cost": float(sol.cost)},  # fmt: skip
+        }
+
+
+def _start(reference: Any, prior: PlantParams) -> PlantParams:
+    """Where the fit starts: the reference's identified values, else the prior's; a
+    ``mu_s`` it did not identify keeps the prior's ratio to ``mu_d``.
+
+    From the prior (``mu_d`` 20 % off on a worn joint) the sims stick or run away
+    and the trust region wandered into a wrong valley (``mu_d`` -2 %, dampings
+    x3, at a cost above the truth's); least squares puts ``mu_d`` within 0.3 %.
+    """
+    params, _, identified = _as_result(reference)
+    values = {n: float(params[n]) for n in FITTED if identified.get(n)}
+    p = prior.with_values(**values)
+    for worm in ("alpha", "beta"):
+        if not identified.get(f"mu_s_{worm}"):
+            ratio = getattr(prior, f"mu_s_{worm}") / getattr(prior, f"mu_d_{worm}")
+            p = p.with_values(**{f"mu_s_{worm}": ratio * getattr(p, f"mu_d_{worm}")})
+    return p
+
+
+def _as_result(r: Any) -> tuple[Mapping[str, float], Mapping[str, Any], Mapping[str, bool]]:
+    if isinstance(r, Mapping):
+        return r["params"], r["std"], r["identified"]
+    return r.params_, r.std_, r.identified_
+
+
+def cross_check(reference: Any, oe: Any) -> dict[str, dict[str, float]]:
+    """Per parameter both identify: ``z = (oe - reference) / sqrt(std_r^2 + std_oe^2)``.
+
+    ``reference`` and ``oe``: estimators (``params_``, ``std_``, ``identified_``) or
+    ``api.estimate`` dicts. Equation and output error use the same log but weigh
+    it differently (smoothed torque balance against crossing times), so ``|z|``
+    above ~3 says one of them is biased (stick-slip, timing) rather than noisy.
+    """
+    pr, sr, ir = _as_result(reference)
+    po, so, io = _as_result(oe)
+    out = {}
+    for n in ESTIMATED:
+        if not (ir.get(n) and io.get(n)) or not sr.get(n) or not so.get(n):
+            continue
+        comb = float(np.hypot(sr[n], so[n]))
+        out[n] = {"difference": float(po[n] - pr[n]), "combined_std": comb,
+                  "z": float((po[n] - pr[n]) / comb)}  # fmt: skip
+    return out
