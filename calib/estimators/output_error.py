@@ -67,11 +67,11 @@ DIFF_STEP = {"mu_s_alpha": 2e-3, "mu_s_beta": 2e-3, "mu_d_alpha": 2e-4, "mu_d_be
 
 
 @njit(cache=True)
-def _shoot(P, nsub, rate, tu, tma, tmb, k0, length, v0, offs, out_a, out_b):  # pragma: no cover
+def _shoot(P, nsub, rate, tu, tma, tmb, k0, length, v0, ca0, cb0, offs, out_a, out_b):  # pragma: no cover
     """Simulate every window from its own start; worm angles (rad) at each sample.
 
-    Window ``w`` starts at sample ``k0[w]`` at link speed ``v0[w]`` (rad/s), both
-    flanks leading (case I), angles 0; the torques of row k are held over the
+    Window ``w`` starts at sample ``k0[w]`` at link speed ``v0[w]`` (rad/s), the
+    worms on the flanks ``ca0[w]``, ``cb0[w]`` (+1 leading, -1 trailing), angles 0; the torques of row k are held over the
     period, ``tau_u`` is interpolated between samples. ``out_*[offs[w] + j]`` is the
     worm angle at sample ``k0[w] + j``, ``j = 0 .. length[w]``.
     """
@@ -87,8 +87,8 @@ def _shoot(P, nsub, rate, tu, tma, tmb, k0, length, v0, offs, out_a, out_b):  # 
         st[kn.X_THD] = v0[w]
         st[kn.X_PAD] = n_a * v0[w]
         st[kn.X_PBD] = n_b * v0[w]
-        st[kn.X_CA] = 1.0
-        st[kn.X_CB] = 1.0
+        st[kn.X_CA] = ca0[w]
+        st[kn.X_CB] = cb0[w]
         o = offs[w]
         for j in range(length[w]):
             out_a[o + j] = st[kn.X_PA]
@@ -106,6 +106,8 @@ class _Windows:
     """The selected windows over the concatenated runs, and their crossings."""
 
     chosen: list  # (start, length, speed, speed std, moving, direction)
+    flank_a: NDArray[np.float64]  # the worms' flanks at the start (+1 leading, -1 trailing)
+    flank_b: NDArray[np.float64]
     k0: NDArray[np.int64]  # first sample (into the concatenated arrays)
     length: NDArray[np.int64]  # samples simulated
     offs: NDArray[np.int64]  # start of each window's trajectory in the output arrays
@@ -139,6 +141,19 @@ class _Windows:
 #: a window whose mean squared residual at the first fit exceeds this many times the
 #: median is dropped (3x the typical rms: the plant cannot follow it)
 OUTLIER = 9.0
+
+#: relative systematic floor added in quadrature to the std: the error left on the
+#: simulated steady-sliding operation logs (docs/estimators.md) beyond the HAC std,
+#: which sees the local curvature of a cost that has long, curved, flat valleys
+#: (mu_d with the dampings, mu_s with epsilon), rounded up. Two logs, not a sweep
+OE_FLOOR = {"mu_s_alpha": 0.01, "mu_s_beta": 0.01, "mu_d_alpha": 0.001, "mu_d_beta": 0.001,
+            "epsilon": 0.10, "J_alpha": 0.003, "J_beta": 0.003, "C_alpha": 0.15,
+            "C_beta": 0.15}  # fmt: skip
+
+#: crossing residual variance (in units of the noise model's) above which the plant
+#: does not follow the windows at the fit and nothing is reported as identified:
+#: ~0.4 on steady sliding, 150 on the stick-slip log (flank changes, measured)
+MAX_RESIDUAL_VAR = 4.0
 
 #: evaluations of the first, short fit after which outlying windows are dropped
 REJECT_NFEV = 6
@@ -182,13 +197,13 @@ class OutputErrorEstimator:
     window_s: float = 0.25
     rest_s: float = 0.1
     pre_rest_s: float = 0.1
-    max_windows: int = 400
+    max_windows: int = 150
     max_crossings: int = 16
     min_speed: float = 3e-4
     sigma_s: float = 0.03
     max_rel_std: float = 0.25
     frozen: tuple[str, ...] = ()
-    max_nfev: int = 60
+    max_nfev: int = 15
     substeps: int = 20
     fit_start_speed: bool = True
     steady_tol: float = 0.15
@@ -285,7 +300,7 @@ class OutputErrorEstimator:
             da, db = _monotone(ea[s0 : s0 + n + 1]), _monotone(eb[s0 : s0 + n + 1])
             if da == 0 or da != db or (s[4] and np.sign(s[2]) != da):
                 continue  # no motion, a reversal, or the worms and the speed disagree
-            ok.append((*s, da))
+            ok.append((*s, da, 1.0, 1.0))
         rest = [s for s in ok if not s[4]]
         slow = [s for s in ok if s[4] and abs(s[2]) < STRIBECK_SPEED]
         fast = [s for s in ok if s[4] and abs(s[2]) >= STRIBECK_SPEED]
@@ -345,7 +360,8 @@ class OutputErrorEstimator:
         j_t = abs(float(mechanics.J_T_of(prior, 0.01, 1.0)))
         sigma_a = float(np.sqrt(s_u**2 + (k_a * s_m) ** 2 + (k_b * s_m) ** 2) / j_t)
         return _Windows(
-            chosen, k0, length, offs,
+            chosen, np.array([s[6] for s in chosen]), np.array([s[7] for s in chosen]),
+            k0, length, offs,
             np.array([s[2] for s in chosen]), np.array([s[3] for s in chosen]),
             np.array([s[4] for s in chosen]), np.array([abs(s[2]) < STRIBECK_SPEED for s in chosen]),
             np.array(g_w, dtype=np.int64), np.array(g_c, dtype=np.int64),
@@ -400,7 +416,7 @@ class OutputErrorEstimator:
             v0 = win.v0.copy()
             v0[mov] = win.v0[mov] * x[n_free:]
             _shoot(plant_vector(p), nsub, rate, win.tu, win.tma, win.tmb, win.k0,
-                   win.length, v0, win.offs, out_a, out_b)  # fmt: skip
+                   win.length, v0, win.flank_a, win.flank_b, win.offs, out_a, out_b)  # fmt: skip
             y = np.where(chan == 0, out_a[i0], out_b[i0]) * (1.0 - frac) + np.where(
                 chan == 0, out_a[i1], out_b[i1]) * frac  # fmt: skip
             # each channel's start angle inside its count: weighted mean, clipped (VP)
@@ -470,6 +486,7 @@ class OutputErrorEstimator:
         x_prev: dict[str, float] = {}
         rejected = 0
         speeds: dict[int, float] = {}
+        win = self._pick_flanks(win, prior, estimate, speeds)
         for _round in range(len(FITTED) + 1):
             free = [n for n in FITTED if n not in frozen]
             if not free:
@@ -489,6 +506,7 @@ class OutputErrorEstimator:
                 rejected = int((~keep).sum())
                 win = self._crossings([c for c, k in zip(win.chosen, keep, strict=True)
                                        if k], *self._context)  # fmt: skip
+                win = self._pick_flanks(win, prior, estimate, speeds)
                 continue
             std = self._std(estimate, free, sol.x, cov)
             jac = sol.jac[:, : len(free)]
@@ -512,12 +530,42 @@ class OutputErrorEstimator:
             estimate = estimate.with_values(**{n: getattr(prior, n)})
             x_prev.pop(n, None)
             free = []
-        self._win = win
         if free:
             self._store(estimate, free, std, cov, sol, win, mov)
             self.diagnostics_["windows_rejected"] = rejected
+            var = self.diagnostics_["residual_var_crossings"]
+            if var is not None and var > MAX_RESIDUAL_VAR:
+                why = (f"the plant does not follow the windows (crossing residual variance "
+                       f"{var:.3g} > {MAX_RESIDUAL_VAR:g}): not trusted")  # fmt: skip
+                for n in free:
+                    self.params_[n], self.std_[n] = float(getattr(prior, n)), float("nan")
+                    self.identified_[n], self.reasons_[n] = False, why
+                self.cov_, self.cov_names_ = None, []
         else:
             self.diagnostics_ = {"windows": int(win.k0.size)}
+
+    def _pick_flanks(self, win: _Windows, prior: PlantParams, est: PlantParams,
+                     speeds: Mapping[int, float]) -> _Windows:  # fmt: skip
+        """Each window's starting flanks: the combination the encoders follow best.
+
+        With a rigid mesh a worm on its trailing flank stays there until that
+        flank's force turns (the kernel's contact logic), and at rest, or while
+        both forces are positive either way, the log cannot tell: in stick-slip
+        the follower lifts on ~40 % of the samples (measured), and a window
+        started on the wrong flank ran 50 counts behind at the true plant.
+        """
+        fun, rows_w, mov = self._residual_fn(win, prior, [], est)
+        xv = np.array([speeds.get(int(win.k0[w]), 1.0) for w in mov])
+        costs = []
+        combos = ((1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
+        for a, b in combos:
+            win.flank_a[:], win.flank_b[:] = a, b
+            costs.append(np.bincount(rows_w, weights=fun(xv) ** 2, minlength=win.k0.size))
+        best = np.argmin(np.array(costs), axis=0)
+        win.flank_a[:] = [combos[k][0] for k in best]
+        win.flank_b[:] = [combos[k][1] for k in best]
+        win.chosen = [(*c[:6], win.flank_a[w], win.flank_b[w]) for w, c in enumerate(win.chosen)]
+        return win
 
     def _solve(self, win: _Windows, prior: PlantParams, start: PlantParams, free: list[str],
                x_prev: Mapping[str, float], speeds: dict[int, float], max_nfev: int):  # fmt: skip
@@ -590,7 +638,8 @@ class OutputErrorEstimator:
         for k, n in enumerate(free):
             sd = float(np.sqrt(max(cov[k, k], 0.0)))
             v = float(getattr(est, n))
-            out[n] = v * sd if n == "epsilon" else v / x[k] * sd if x[k] else np.inf
+            stat = v * sd if n == "epsilon" else v / x[k] * sd if x[k] else np.inf
+            out[n] = float(np.hypot(stat, OE_FLOOR[n] * v))
         return out
 
     def _store(self, est: PlantParams, free: list[str], std: dict[str, float],
@@ -604,7 +653,8 @@ class OutputErrorEstimator:
             x = sol.x[: len(free)]
             scale = np.array([float(getattr(est, n)) if n == "epsilon"
                               else float(getattr(est, n)) / x[k] for k, n in enumerate(free)])  # fmt: skip
-            self.cov_ = cov * np.outer(scale, scale)
+            floor = np.array([OE_FLOOR[n] * float(getattr(est, n)) for n in free])
+            self.cov_ = cov * np.outer(scale, scale) + np.diag(floor**2)
             self.cov_names_ = list(free)
         n_c = int(win.c_group.size)
         r = sol.fun
