@@ -29,8 +29,8 @@ def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls") -> 
     ``ls``: least squares; ``ekf``: the drift filter (friction only, see its
     reasons); ``both``: least squares, with the filter's final friction and its
     trajectories under ``diagnostics["ekf"]``; ``oe``: output error over short
-    windows (``OutputErrorEstimator``), cross-checked against least squares. A parameter not identified keeps
-    the prior value and ``reasons`` says why.
+    windows (``OutputErrorEstimator``), cross-checked against least squares. A
+    parameter not identified keeps the prior value and ``reasons`` says why.
     """
     if estimator not in ESTIMATORS:
         raise ValueError(f"estimator must be one of {', '.join(ESTIMATORS)}, not {estimator!r}")

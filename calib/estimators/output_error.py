@@ -53,26 +53,44 @@ from calib.sim.simulate import plant_vector
 #: the parameters the output error fits; J_theta and C_theta are ~1 % of the
 #: reflected worm terms (docs/estimators.md, "Identifiability") and stay at the prior
 FITTED: tuple[str, ...] = (
-    "mu_s_alpha", "mu_s_beta", "mu_d_alpha", "mu_d_beta", "epsilon",
-    "J_alpha", "J_beta", "C_alpha", "C_beta",
-)  # fmt: skip
+    "mu_s_alpha",
+    "mu_s_beta",
+    "mu_d_alpha",
+    "mu_d_beta",
+    "epsilon",
+    "J_alpha",
+    "J_beta",
+    "C_alpha",
+    "C_beta",
+)
 NOT_IDENTIFIABLE = ("J_theta", "C_theta")
 
 #: relative finite-difference steps (of the value; epsilon of its log). The plant
 #: steps at 12 kHz and a breakaway moves by whole steps: differences much finer
 #: than that see a rough cost
-DIFF_STEP = {"mu_s_alpha": 2e-3, "mu_s_beta": 2e-3, "mu_d_alpha": 2e-4, "mu_d_beta": 2e-4,
-             "epsilon": 1e-2, "J_alpha": 2e-3, "J_beta": 2e-3, "C_alpha": 1e-2,
-             "C_beta": 1e-2}  # fmt: skip
+DIFF_STEP = {
+    "mu_s_alpha": 2e-3,
+    "mu_s_beta": 2e-3,
+    "mu_d_alpha": 2e-4,
+    "mu_d_beta": 2e-4,
+    "epsilon": 1e-2,
+    "J_alpha": 2e-3,
+    "J_beta": 2e-3,
+    "C_alpha": 1e-2,
+    "C_beta": 1e-2,
+}
 
 
 @njit(cache=True)
-def _shoot(P, nsub, rate, tu, tma, tmb, k0, length, v0, ca0, cb0, offs, out_a, out_b):  # pragma: no cover
+def _shoot(
+    P, nsub, rate, tu, tma, tmb, k0, length, v0, ca0, cb0, offs, out_a, out_b
+):  # pragma: no cover
     """Simulate every window from its own start; worm angles (rad) at each sample.
 
     Window ``w`` starts at sample ``k0[w]`` at link speed ``v0[w]`` (rad/s), the
-    worms on the flanks ``ca0[w]``, ``cb0[w]`` (+1 leading, -1 trailing), angles 0; the torques of row k are held over the
-    period, ``tau_u`` is interpolated between samples. ``out_*[offs[w] + j]`` is the
+    worms on the flanks ``ca0[w]``, ``cb0[w]`` (+1 leading, -1 trailing), angles 0;
+    the torques of row k are held over the period, ``tau_u`` is interpolated
+    between samples. ``out_*[offs[w] + j]`` is the
     worm angle at sample ``k0[w] + j``, ``j = 0 .. length[w]``.
     """
     tg = np.tan(P[kn.GAMMA])
@@ -146,9 +164,17 @@ OUTLIER = 9.0
 #: simulated steady-sliding operation logs (docs/estimators.md) beyond the HAC std,
 #: which sees the local curvature of a cost that has long, curved, flat valleys
 #: (mu_d with the dampings, mu_s with epsilon), rounded up. Two logs, not a sweep
-OE_FLOOR = {"mu_s_alpha": 0.01, "mu_s_beta": 0.01, "mu_d_alpha": 0.001, "mu_d_beta": 0.001,
-            "epsilon": 0.10, "J_alpha": 0.003, "J_beta": 0.003, "C_alpha": 0.15,
-            "C_beta": 0.15}  # fmt: skip
+OE_FLOOR = {
+    "mu_s_alpha": 0.01,
+    "mu_s_beta": 0.01,
+    "mu_d_alpha": 0.001,
+    "mu_d_beta": 0.001,
+    "epsilon": 0.10,
+    "J_alpha": 0.003,
+    "J_beta": 0.003,
+    "C_alpha": 0.15,
+    "C_beta": 0.15,
+}
 
 #: crossing residual variance (in units of the noise model's) above which the plant
 #: does not follow the windows at the fit and nothing is reported as identified:
@@ -249,7 +275,8 @@ class OutputErrorEstimator:
             sig_v = kin.resolution / np.sqrt(12.0) * noise_gain(self.sigma_s / dt, 1) / dt
             changed = np.r_[False, (np.diff(ea) != 0) | (np.diff(eb) != 0)]
             length = round(self.window_s / dt)
-            rest_n, pre_n = round(self.rest_s / dt), round(self.pre_rest_s / dt)
+            pre_n = round(self.pre_rest_s / dt)
+            rest_n = round(self.rest_s / dt) if np.isfinite(self.rest_s) else n  # inf: none
             for seg in run.segments():
                 a, b = seg.start, seg.stop
                 ch = np.flatnonzero(changed[a:b]) + a
@@ -273,7 +300,8 @@ class OutputErrorEstimator:
                     if s0 + length + 1 > b or not kin.valid[s0] or abs(v) < self.min_speed:
                         continue
                     if not self.fit_start_speed and abs(fine[s0] - v) > (
-                            self.steady_tol * abs(v) + 3.0 * sig_f):  # fmt: skip
+                        self.steady_tol * abs(v) + 3.0 * sig_f
+                    ):
                         continue  # not steady: the start speed is not known
                     starts.append((base + s0, length, float(v), float(sig_v), True))
             base += n
@@ -283,8 +311,18 @@ class OutputErrorEstimator:
         tu, tma, tmb = np.concatenate(tus), np.concatenate(tmas), np.concatenate(tmbs)
         ea_all, eb_all = np.concatenate(eas), np.concatenate(ebs)
         chosen = self._budget(starts, ea_all, eb_all)
-        self._context = (ea_all, eb_all, tu, tma, tmb, prior, res, float(np.median(su)),
-                         float(np.median(sm)), float(period))  # fmt: skip
+        self._context = (
+            ea_all,
+            eb_all,
+            tu,
+            tma,
+            tmb,
+            prior,
+            res,
+            float(np.median(su)),
+            float(np.median(sm)),
+            float(period),
+        )
         return self._crossings(chosen, *self._context)
 
     def _budget(self, starts: list, ea: NDArray, eb: NDArray) -> list:
@@ -311,7 +349,9 @@ class OutputErrorEstimator:
             share = left if group is fast else min(len(group), left // 2 if group is rest else left)
             picks = group
             if len(group) > share:
-                picks = [group[i] for i in np.linspace(0, len(group) - 1, share).round().astype(int)]
+                picks = [
+                    group[i] for i in np.linspace(0, len(group) - 1, share).round().astype(int)
+                ]
             for s in picks:
                 if left <= 0 or taken[s[0] : s[0] + s[1] + 1].any():
                     continue
@@ -360,20 +400,36 @@ class OutputErrorEstimator:
         j_t = abs(float(mechanics.J_T_of(prior, 0.01, 1.0)))
         sigma_a = float(np.sqrt(s_u**2 + (k_a * s_m) ** 2 + (k_b * s_m) ** 2) / j_t)
         return _Windows(
-            chosen, np.array([s[6] for s in chosen]), np.array([s[7] for s in chosen]),
-            k0, length, offs,
-            np.array([s[2] for s in chosen]), np.array([s[3] for s in chosen]),
-            np.array([s[4] for s in chosen]), np.array([abs(s[2]) < STRIBECK_SPEED for s in chosen]),
-            np.array(g_w, dtype=np.int64), np.array(g_c, dtype=np.int64),
-            np.array(g_lo), np.array(g_hi), np.array(c_g, dtype=np.int64), np.array(c_t),
-            np.array(c_l), np.array(c_s), np.array(g_end),
-            np.ascontiguousarray(tu), np.ascontiguousarray(tma), np.ascontiguousarray(tmb),
-            sigma_a, period, res, (prior.N, prior.N_beta),
-        )  # fmt: skip
+            chosen,
+            np.array([s[6] for s in chosen]),
+            np.array([s[7] for s in chosen]),
+            k0,
+            length,
+            offs,
+            np.array([s[2] for s in chosen]),
+            np.array([s[3] for s in chosen]),
+            np.array([s[4] for s in chosen]),
+            np.array([abs(s[2]) < STRIBECK_SPEED for s in chosen]),
+            np.array(g_w, dtype=np.int64),
+            np.array(g_c, dtype=np.int64),
+            np.array(g_lo),
+            np.array(g_hi),
+            np.array(c_g, dtype=np.int64),
+            np.array(c_t),
+            np.array(c_l),
+            np.array(c_s),
+            np.array(g_end),
+            np.ascontiguousarray(tu),
+            np.ascontiguousarray(tma),
+            np.ascontiguousarray(tmb),
+            sigma_a,
+            period,
+            res,
+            (prior.N, prior.N_beta),
+        )
 
     # ------------------------------------------------------------------ model
-    def _residual_fn(self, win: _Windows, prior: PlantParams, free: list[str],
-                     base: PlantParams):  # fmt: skip
+    def _residual_fn(self, win: _Windows, prior: PlantParams, free: list[str], base: PlantParams):
         """``fun(x)``: weighted residuals; ``x`` = free parameters (scaled) then the
         moving windows' start speeds (as a factor on the differentiator's)."""
         T = win.period
@@ -399,8 +455,11 @@ class OutputErrorEstimator:
         n_g = win.g_window.size
         t_end = win.length[win.g_window] * T
         end_idx = win.offs[win.g_window] + win.length[win.g_window]
-        sigma_end = np.sqrt(win.res**2 / 12.0 + n_c[win.g_chan] ** 2 * (win.sigma_a**2 * T
-                            * t_end**3 / 3.0 + (fixed_v[win.g_window] * t_end) ** 2))  # fmt: skip
+        sigma_end = np.sqrt(
+            win.res**2 / 12.0
+            + n_c[win.g_chan] ** 2
+            * (win.sigma_a**2 * T * t_end**3 / 3.0 + (fixed_v[win.g_window] * t_end) ** 2)
+        )
         # the start speed's prior: loose (the speed itself). Slow sliding under
         # velocity feedback oscillates within a count (0.0005 to 0.009 rad/s in
         # 20 ms, measured), which the 30 ms Gaussian averages: its speed was 4x the
@@ -415,10 +474,26 @@ class OutputErrorEstimator:
             p = self._plant(base, free, x[:n_free], prior)
             v0 = win.v0.copy()
             v0[mov] = win.v0[mov] * x[n_free:]
-            _shoot(plant_vector(p), nsub, rate, win.tu, win.tma, win.tmb, win.k0,
-                   win.length, v0, win.flank_a, win.flank_b, win.offs, out_a, out_b)  # fmt: skip
-            y = np.where(chan == 0, out_a[i0], out_b[i0]) * (1.0 - frac) + np.where(
-                chan == 0, out_a[i1], out_b[i1]) * frac  # fmt: skip
+            _shoot(
+                plant_vector(p),
+                nsub,
+                rate,
+                win.tu,
+                win.tma,
+                win.tmb,
+                win.k0,
+                win.length,
+                v0,
+                win.flank_a,
+                win.flank_b,
+                win.offs,
+                out_a,
+                out_b,
+            )
+            y = (
+                np.where(chan == 0, out_a[i0], out_b[i0]) * (1.0 - frac)
+                + np.where(chan == 0, out_a[i1], out_b[i1]) * frac
+            )
             # each channel's start angle inside its count: weighted mean, clipped (VP)
             num = np.bincount(win.c_group, weights=w * (win.c_level - y), minlength=n_g)
             o = np.where(wsum > 0, num / np.where(wsum > 0, wsum, 1.0), 0.5 * (win.g_lo + win.g_hi))
@@ -435,8 +510,9 @@ class OutputErrorEstimator:
         return fun, rows_w, mov
 
     @staticmethod
-    def _plant(base: PlantParams, free: list[str], x: NDArray[np.float64],
-               prior: PlantParams) -> PlantParams:  # fmt: skip
+    def _plant(
+        base: PlantParams, free: list[str], x: NDArray[np.float64], prior: PlantParams
+    ) -> PlantParams:
         """Scaled free vector -> plant: values over the prior's, epsilon as its log."""
         values = {}
         for n, v in zip(free, x, strict=True):
@@ -445,8 +521,9 @@ class OutputErrorEstimator:
         return base.with_values(**values)
 
     # ------------------------------------------------------------------ fit
-    def fit(self, runs: Sequence[Run], prior: PlantParams,
-            reference: Any = None) -> OutputErrorEstimator:  # fmt: skip
+    def fit(
+        self, runs: Sequence[Run], prior: PlantParams, reference: Any = None
+    ) -> OutputErrorEstimator:
         """Estimate from ``runs`` starting at (and falling back to) ``prior``.
 
         ``reference``: another estimate (an estimator with ``params_``, ``std_``,
@@ -456,8 +533,12 @@ class OutputErrorEstimator:
         with threadpool_limits(limits=1, user_api="blas"):
             if reference is None:  # a quick equation-error fit: the start only
                 reference = LeastSquaresEstimator(
-                    quantization_check=False, timing_check=False, cross_validate=False,
-                    stribeck_check=False, method_bias=False).fit(runs, prior)  # fmt: skip
+                    quantization_check=False,
+                    timing_check=False,
+                    cross_validate=False,
+                    stribeck_check=False,
+                    method_bias=False,
+                ).fit(runs, prior)
                 quick = True
             else:
                 quick = False
@@ -471,14 +552,19 @@ class OutputErrorEstimator:
         self.std_ = dict.fromkeys(ESTIMATED, float("nan"))
         self.identified_ = dict.fromkeys(ESTIMATED, False)
         self.cov_, self.cov_names_ = None, []
-        self.reasons_ = {n: "not identifiable from motion (~1 % of the reflected worm terms)"
-                         for n in NOT_IDENTIFIABLE}  # fmt: skip
+        self.reasons_ = {
+            n: "not identifiable from motion (~1 % of the reflected worm terms)"
+            for n in NOT_IDENTIFIABLE
+        }
         self.reasons_.update({n: "frozen by the caller" for n in self.frozen if n in FITTED})
         win = self._windows(runs, prior)
         if win is None:
             for n in FITTED:
-                self.reasons_.setdefault(n, "no usable window (needs both worm encoders and "
-                                            "both motor torques, and motion)")  # fmt: skip
+                self.reasons_.setdefault(
+                    n,
+                    "no usable window (needs both worm encoders and "
+                    "both motor torques, and motion)",
+                )
             self.diagnostics_ = {"windows": 0}
             return
         frozen = set(self.frozen)
@@ -504,8 +590,9 @@ class OutputErrorEstimator:
                 ms = np.bincount(rows_w, weights=sol.fun**2) / np.bincount(rows_w)
                 keep = ms <= OUTLIER * np.median(ms)
                 rejected = int((~keep).sum())
-                win = self._crossings([c for c, k in zip(win.chosen, keep, strict=True)
-                                       if k], *self._context)  # fmt: skip
+                win = self._crossings(
+                    [c for c, k in zip(win.chosen, keep, strict=True) if k], *self._context
+                )
                 win = self._pick_flanks(win, prior, estimate, speeds)
                 continue
             std = self._std(estimate, free, sol.x, cov)
@@ -535,8 +622,10 @@ class OutputErrorEstimator:
             self.diagnostics_["windows_rejected"] = rejected
             var = self.diagnostics_["residual_var_crossings"]
             if var is not None and var > MAX_RESIDUAL_VAR:
-                why = (f"the plant does not follow the windows (crossing residual variance "
-                       f"{var:.3g} > {MAX_RESIDUAL_VAR:g}): not trusted")  # fmt: skip
+                why = (
+                    f"the plant does not follow the windows (crossing residual variance "
+                    f"{var:.3g} > {MAX_RESIDUAL_VAR:g}): not trusted"
+                )
                 for n in free:
                     self.params_[n], self.std_[n] = float(getattr(prior, n)), float("nan")
                     self.identified_[n], self.reasons_[n] = False, why
@@ -544,8 +633,9 @@ class OutputErrorEstimator:
         else:
             self.diagnostics_ = {"windows": int(win.k0.size)}
 
-    def _pick_flanks(self, win: _Windows, prior: PlantParams, est: PlantParams,
-                     speeds: Mapping[int, float]) -> _Windows:  # fmt: skip
+    def _pick_flanks(
+        self, win: _Windows, prior: PlantParams, est: PlantParams, speeds: Mapping[int, float]
+    ) -> _Windows:
         """Each window's starting flanks: the combination the encoders follow best.
 
         With a rigid mesh a worm on its trailing flank stays there until that
@@ -567,10 +657,22 @@ class OutputErrorEstimator:
         win.chosen = [(*c[:6], win.flank_a[w], win.flank_b[w]) for w, c in enumerate(win.chosen)]
         return win
 
-    def _solve(self, win: _Windows, prior: PlantParams, start: PlantParams, free: list[str],
-               x_prev: Mapping[str, float], speeds: dict[int, float], max_nfev: int):  # fmt: skip
-        fun, rows_w, mov = self._residual_fn(win, prior, free, prior.with_values(
-            **{n: getattr(start, n) for n in FITTED if n not in free}))  # fmt: skip
+    def _solve(
+        self,
+        win: _Windows,
+        prior: PlantParams,
+        start: PlantParams,
+        free: list[str],
+        x_prev: Mapping[str, float],
+        speeds: dict[int, float],
+        max_nfev: int,
+    ):
+        fun, rows_w, mov = self._residual_fn(
+            win,
+            prior,
+            free,
+            prior.with_values(**{n: getattr(start, n) for n in FITTED if n not in free}),
+        )
         x0, lo, hi, steps = [], [], [], []
         for n in free:
             ref = float(getattr(prior, n))
@@ -620,15 +722,23 @@ class OutputErrorEstimator:
                 out[r_idx, c_idx] = d[r_idx] / h[c_idx - n_free]
             return out
 
-        sol = least_squares(f, x0, jac=jac, bounds=(lo, hi), max_nfev=max_nfev,
-                            ftol=1e-8, xtol=1e-8, method="trf", tr_solver="exact",
-                            verbose=self.verbose)  # fmt: skip
+        sol = least_squares(
+            f,
+            x0,
+            jac=jac,
+            bounds=(lo, hi),
+            max_nfev=max_nfev,
+            ftol=1e-8,
+            xtol=1e-8,
+            method="trf",
+            tr_solver="exact",
+            verbose=self.verbose,
+        )
         # HAC: rows in time order (windows sorted), lags over one window's residuals
         order = np.argsort(rows_w, kind="stable")
         jac = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
         lags = int(np.max(np.bincount(rows_w)))
         cov_full = hac_covariance(jac[order], sol.fun[order], lags)
-        self._rows_w = rows_w
         return sol, cov_full[:n_free, :n_free], rows_w, mov
 
     @staticmethod
@@ -642,8 +752,16 @@ class OutputErrorEstimator:
             out[n] = float(np.hypot(stat, OE_FLOOR[n] * v))
         return out
 
-    def _store(self, est: PlantParams, free: list[str], std: dict[str, float],
-               cov: NDArray | None, sol, win: _Windows, mov: NDArray) -> None:  # fmt: skip
+    def _store(
+        self,
+        est: PlantParams,
+        free: list[str],
+        std: dict[str, float],
+        cov: NDArray | None,
+        sol,
+        win: _Windows,
+        mov: NDArray,
+    ) -> None:
         for n in free:
             self.params_[n] = float(getattr(est, n))
             self.std_[n] = std[n]
@@ -651,8 +769,12 @@ class OutputErrorEstimator:
             self.reasons_.pop(n, None)
         if cov is not None and free:
             x = sol.x[: len(free)]
-            scale = np.array([float(getattr(est, n)) if n == "epsilon"
-                              else float(getattr(est, n)) / x[k] for k, n in enumerate(free)])  # fmt: skip
+            scale = np.array(
+                [
+                    float(getattr(est, n)) if n == "epsilon" else float(getattr(est, n)) / x[k]
+                    for k, n in enumerate(free)
+                ]
+            )
             floor = np.array([OE_FLOOR[n] * float(getattr(est, n)) for n in free])
             self.cov_ = cov * np.outer(scale, scale) + np.diag(floor**2)
             self.cov_names_ = list(free)
@@ -666,11 +788,14 @@ class OutputErrorEstimator:
             "crossings": n_c,
             "residual_var_crossings": float(np.mean(r[:n_c] ** 2)) if n_c else None,
             "start_speed_factor": {
-                "median": float(np.median(sol.x[len(free):])) if mov.size else None,
-                "spread": float(np.std(sol.x[len(free):])) if mov.size else None,
+                "median": float(np.median(sol.x[len(free) :])) if mov.size else None,
+                "spread": float(np.std(sol.x[len(free) :])) if mov.size else None,
             },
-            "optimizer": {"status": int(sol.status), "nfev": int(sol.nfev),
-                          "cost": float(sol.cost)},  # fmt: skip
+            "optimizer": {
+                "status": int(sol.status),
+                "nfev": int(sol.nfev),
+                "cost": float(sol.cost),
+            },
         }
 
 
@@ -713,6 +838,9 @@ def cross_check(reference: Any, oe: Any) -> dict[str, dict[str, float]]:
         if not (ir.get(n) and io.get(n)) or not sr.get(n) or not so.get(n):
             continue
         comb = float(np.hypot(sr[n], so[n]))
-        out[n] = {"difference": float(po[n] - pr[n]), "combined_std": comb,
-                  "z": float((po[n] - pr[n]) / comb)}  # fmt: skip
+        out[n] = {
+            "difference": float(po[n] - pr[n]),
+            "combined_std": comb,
+            "z": float((po[n] - pr[n]) / comb),
+        }
     return out

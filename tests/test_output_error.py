@@ -1,0 +1,127 @@
+"""Multiple-shooting output error on closed-loop operation logs (calib/sim/mismatch.py).
+
+The logs are ordinary use under a controller that runs the Table 1 file, while the
+plant is a worn joint whose Stribeck excess is 15 % larger than the prior's ratio
+(``mu_ratio=1.15``: the fit's start, least squares' ``mu_d`` times the prior's
+``mu_s/mu_d``, is then 2.4 % off ``mu_s``), so nothing starts at the truth. Sizes are
+cut to keep the file near a minute: 40 s of log, 60 windows.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from calib.cli.main import app
+from calib.estimators.output_error import OutputErrorEstimator, cross_check
+from calib.io.csv_log import write_csv
+from calib.model.params import load_params
+from calib.sim.mismatch import Mismatch, operation_log
+
+PRIOR_FILE = load_params("datasets/params/paper-table1.yaml")
+PRIOR = PRIOR_FILE.plant
+STEADY = Mismatch("steady", mu_ratio=1.15)
+STICK_SLIP = Mismatch("stickslip", velocity_source="link", velocity_cutoff_hz=40.0)
+
+#: the issue's tolerances (issue 13): mu_s within 3 %, epsilon within 15 %, mu_d within
+#: 0.5 %. Physics: a breakaway's run-up through the Stribeck curve takes ~0.1 s, and
+#: 1 % of mu_d moves the end of a 0.25 s window by ~3 counts against ~0.3 count of
+#: integrated torque noise, so 60 windows resolve mu_d to ~0.05 % and mu_s, epsilon
+#: to a few % (measured: +1.1 / +0.7 %, -8.7 %, +0.09 / +0.05 %)
+TOL = {"mu_s_alpha": 0.03, "mu_s_beta": 0.03, "epsilon": 0.15, "mu_d_alpha": 0.005,
+       "mu_d_beta": 0.005}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def steady_log():
+    return operation_log(STEADY, PRIOR_FILE, seed=1, duration=40.0).run
+
+
+@pytest.fixture(scope="module")
+def steady(steady_log):
+    return OutputErrorEstimator(max_windows=60).fit([steady_log], PRIOR), STEADY.truth(PRIOR)
+
+
+def test_steady_sliding_meets_the_issue_tolerances(steady):
+    oe, truth = steady
+    for name, tol in TOL.items():
+        assert oe.identified_[name], (name, oe.reasons_.get(name))
+        err = oe.params_[name] / getattr(truth, name) - 1
+        assert abs(err) < tol, (name, err)
+
+
+def test_steady_sliding_errors_within_3_std(steady):
+    # 3 std: the HAC std plus the floor (OE_FLOOR); a Gaussian error leaves it in
+    # 0.3 % of cases, so a failure means the std is not honest
+    oe, truth = steady
+    for name, ok in oe.identified_.items():
+        if ok:
+            err = oe.params_[name] - getattr(truth, name)
+            assert abs(err) <= 3 * oe.std_[name], (name, err, oe.std_[name])
+    # J_theta and C_theta are never fitted (~1 % of the reflected worm terms)
+    assert not oe.identified_["J_theta"] and not oe.identified_["C_theta"]
+    assert oe.cov_ is not None and oe.cov_.shape == (len(oe.cov_names_),) * 2
+    assert np.allclose(np.sqrt(np.diag(oe.cov_)), [oe.std_[n] for n in oe.cov_names_])
+
+
+def test_crossing_residuals_match_the_noise_model(steady):
+    # the weights are the crossing timing and the torque noise integrated twice; a
+    # plant that follows the windows leaves a residual variance of order 1 (0.3
+    # measured: the noise model is conservative), not 10 or 100
+    oe, _ = steady
+    assert 0.05 < oe.diagnostics_["residual_var_crossings"] < 2.0
+    assert oe.diagnostics_["windows_at_rest"] > 0 and oe.diagnostics_["windows_slow"] > 0
+
+
+def test_cross_check_is_the_difference_in_combined_std(steady):
+    oe, _ = steady
+    ref = {"params": {**oe.params_, "mu_d_alpha": oe.params_["mu_d_alpha"] + 0.001},
+           "std": oe.std_, "identified": oe.identified_}  # fmt: skip
+    z = cross_check(ref, oe)
+    assert set(z) == {n for n, ok in oe.identified_.items() if ok}
+    expected = -0.001 / np.hypot(oe.std_["mu_d_alpha"], oe.std_["mu_d_alpha"])
+    assert z["mu_d_alpha"]["z"] == pytest.approx(expected)
+    assert z["mu_d_beta"]["z"] == 0.0
+
+
+def test_stribeck_curve_not_identified_without_slow_motion(steady_log):
+    # windows that start above 0.01 rad/s and never from rest: the Stribeck excess
+    # there is exp(-0.01 * 0.4777 / 0.001) < 1 % of mu_s - mu_d, so mu_s and epsilon
+    # must come out "not identified" (and mu_d, which is all of the friction, must not)
+    oe = OutputErrorEstimator(rest_s=np.inf, min_speed=0.01, max_windows=40)
+    oe.fit([steady_log], PRIOR)
+    for name in ("mu_s_alpha", "mu_s_beta", "epsilon"):
+        assert not oe.identified_[name], (name, oe.params_[name], oe.std_[name])
+        assert "do not pin it down" in oe.reasons_[name]
+        assert oe.params_[name] == getattr(PRIOR, name)
+    assert oe.identified_["mu_d_alpha"] and oe.identified_["mu_d_beta"]
+    assert oe.diagnostics_["windows_at_rest"] == 0 and oe.diagnostics_["windows_slow"] == 0
+
+
+def test_stick_slip_is_refused_rather_than_fitted():
+    # under link-encoder feedback slow motion stick-slips and the follower's flank
+    # lifts on ~40 % of the samples; the windows' plant does not follow it (residual
+    # variance ~150 at the fit), so nothing may be reported as identified
+    res = operation_log(STICK_SLIP, PRIOR_FILE, seed=1, duration=15.0)
+    oe = OutputErrorEstimator(max_windows=30).fit([res.run], PRIOR)
+    assert not any(oe.identified_.values())
+    assert "does not follow" in oe.reasons_["mu_d_alpha"]
+    assert oe.cov_ is None
+
+
+def test_cli_estimate_oe_json(tmp_path):
+    res = operation_log(STEADY, PRIOR_FILE, seed=2, duration=15.0)
+    log = tmp_path / "use.csv"
+    write_csv(res.run, log)
+    out = CliRunner().invoke(app, ["estimate", str(log), "--estimator", "oe", "--json"])
+    assert out.exit_code == 0, out.output
+    data = json.loads(out.stdout)
+    assert set(data["params"]) >= {"mu_s_alpha", "mu_d_beta", "epsilon", "C_beta"}
+    ident = [n for n, ok in data["identified"].items() if ok]
+    assert ident and all(data["std"][n] is not None for n in ident)
+    assert all(n in data["reasons"] for n, ok in data["identified"].items() if not ok)
+    assert data["cov_names"] == [n for n in data["cov_names"] if data["identified"][n]]
+    assert "cross_check" in data["diagnostics"]["oe"]
