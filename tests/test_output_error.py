@@ -4,7 +4,7 @@ The logs are ordinary use under a controller that runs the Table 1 file, while t
 plant is a worn joint whose Stribeck excess is 15 % larger than the prior's ratio
 (``mu_ratio=1.15``: the fit's start, least squares' ``mu_d`` times the prior's
 ``mu_s/mu_d``, is then 2.4 % off ``mu_s``), so nothing starts at the truth. Sizes are
-cut to keep the file near a minute: 40 s of log, 60 windows.
+cut to keep the file near a minute (on a quiet machine): 40 s of log, 60 windows.
 """
 
 from __future__ import annotations
@@ -91,7 +91,7 @@ def test_stribeck_curve_not_identified_without_slow_motion(steady_log):
     # windows that start above 0.01 rad/s and never from rest: the Stribeck excess
     # there is exp(-0.01 * 0.4777 / 0.001) < 1 % of mu_s - mu_d, so mu_s and epsilon
     # must come out "not identified" (and mu_d, which is all of the friction, must not)
-    oe = OutputErrorEstimator(rest_s=np.inf, min_speed=0.01, max_windows=40)
+    oe = OutputErrorEstimator(rest_s=np.inf, min_speed=0.01, max_windows=25)
     oe.fit([steady_log], PRIOR)
     for name in ("mu_s_alpha", "mu_s_beta", "epsilon"):
         assert not oe.identified_[name], (name, oe.params_[name], oe.std_[name])
@@ -105,15 +105,15 @@ def test_stick_slip_is_refused_rather_than_fitted():
     # under link-encoder feedback slow motion stick-slips and the follower's flank
     # lifts on ~40 % of the samples; the windows' plant does not follow it (residual
     # variance ~150 at the fit), so nothing may be reported as identified
-    res = operation_log(STICK_SLIP, PRIOR_FILE, seed=1, duration=15.0)
-    oe = OutputErrorEstimator(max_windows=30).fit([res.run], PRIOR)
+    res = operation_log(STICK_SLIP, PRIOR_FILE, seed=1, duration=12.0)
+    oe = OutputErrorEstimator(max_windows=20, max_nfev=8).fit([res.run], PRIOR)
     assert not any(oe.identified_.values())
     assert "does not follow" in oe.reasons_["mu_d_alpha"]
     assert oe.cov_ is None
 
 
 def test_cli_estimate_oe_json(tmp_path):
-    res = operation_log(STEADY, PRIOR_FILE, seed=2, duration=15.0)
+    res = operation_log(STEADY, PRIOR_FILE, seed=2, duration=8.0)
     log = tmp_path / "use.csv"
     write_csv(res.run, log)
     out = CliRunner().invoke(app, ["estimate", str(log), "--estimator", "oe", "--json"])

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 from threadpoolctl import threadpool_limits
@@ -81,7 +81,7 @@ DIFF_STEP = {
 }
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _shoot(
     P, nsub, rate, tu, tma, tmb, k0, length, v0, ca0, cb0, offs, out_a, out_b
 ):  # pragma: no cover
@@ -98,10 +98,9 @@ def _shoot(
     n_b = P[kn.R_TH] / (P[kn.R_B] * tg)
     gap = P[kn.BACKLASH]
     dt = 1.0 / (rate * nsub)
-    st = np.zeros(8)
-    frc = np.zeros(2)
-    for w in range(k0.size):
-        st[:] = 0.0
+    for w in prange(k0.size):  # the windows are independent
+        st = np.zeros(8)
+        frc = np.zeros(2)
         st[kn.X_THD] = v0[w]
         st[kn.X_PAD] = n_a * v0[w]
         st[kn.X_PBD] = n_b * v0[w]
@@ -209,7 +208,9 @@ class OutputErrorEstimator:
         rest_s: no count change for this long before a window's start: at rest.
         pre_rest_s: rest simulated before the first crossing of a breakaway window.
         max_windows: budget of windows (speed): rest-start windows first, then the
-            slow moving ones, then fast ones, each spread evenly over the log.
+            slow moving ones, then fast ones, each spread evenly over the log (150:
+            the 10-minute benchmark's; 100 windows with 10 substeps left mu_d 0.4 %
+            and the dampings 70 to 90 % off there).
         max_crossings: crossings kept per channel and window (evenly thinned: a fast
             window crosses hundreds, which share the window's integrated noise).
         min_speed: link speed (rad/s) a moving window must have at its start.
@@ -217,7 +218,9 @@ class OutputErrorEstimator:
         max_rel_std: relative std above which a parameter is not identified.
         frozen: parameters kept at the prior from the start.
         max_nfev: cap on the optimizer's evaluations.
-        substeps: plant steps per sample (20: the simulator's 12 kHz at 600 Hz).
+        substeps: plant steps per sample (20: the simulator's 12 kHz at 600 Hz; 10
+            halves the time; with 100 windows it moved mu_d by -0.2 to -0.9 % and the
+            dampings by +70 to +130 % along their valley on the 10-minute log).
     """
 
     window_s: float = 0.25
@@ -231,8 +234,6 @@ class OutputErrorEstimator:
     frozen: tuple[str, ...] = ()
     max_nfev: int = 15
     substeps: int = 20
-    fit_start_speed: bool = True
-    steady_tol: float = 0.15
     verbose: int = 0
 
     params_: dict[str, float] = field(init=False, default_factory=dict)
@@ -268,10 +269,6 @@ class OutputErrorEstimator:
             steps = np.abs(np.diff(np.r_[ea, eb]))
             res_all.append(float(np.min(steps[steps > 1e-15])) if np.any(steps > 1e-15) else 0.0)
             kin = differentiate(run, prior, self.sigma_s)
-            # a third of the width: where it differs, the speed changes within the
-            # Gaussian (chatter, stick-slip) and the wide one is no start state
-            fine = differentiate(run, prior, self.sigma_s / 3).theta_dot
-            sig_f = kin.resolution / np.sqrt(12.0) * noise_gain(self.sigma_s / 3 / dt, 1) / dt
             sig_v = kin.resolution / np.sqrt(12.0) * noise_gain(self.sigma_s / dt, 1) / dt
             changed = np.r_[False, (np.diff(ea) != 0) | (np.diff(eb) != 0)]
             length = round(self.window_s / dt)
@@ -299,10 +296,6 @@ class OutputErrorEstimator:
                     v = kin.theta_dot[s0]
                     if s0 + length + 1 > b or not kin.valid[s0] or abs(v) < self.min_speed:
                         continue
-                    if not self.fit_start_speed and abs(fine[s0] - v) > (
-                        self.steady_tol * abs(v) + 3.0 * sig_f
-                    ):
-                        continue  # not steady: the start speed is not known
                     starts.append((base + s0, length, float(v), float(sig_v), True))
             base += n
         if not starts:
@@ -435,10 +428,7 @@ class OutputErrorEstimator:
         T = win.period
         nsub = self.substeps
         rate = 1.0 / T
-        # start speeds fitted where the differentiator cannot be trusted: slow
-        # sliding (it oscillates within a count); fast windows start at its value
-        mov = np.flatnonzero(win.moving & self.fit_start_speed)
-        fixed_v = np.where(win.moving & ~np.isin(np.arange(win.k0.size), mov), win.sigma_v0, 0.0)
+        mov = np.flatnonzero(win.moving)  # windows whose start speed is a nuisance
         n_c = np.asarray(win.ratio)
         chan = win.g_chan[win.c_group]
         wind = win.g_window[win.c_group]
@@ -449,21 +439,20 @@ class OutputErrorEstimator:
         # integrated torque noise (rad at the worm) at each crossing and window end
         t_c = win.c_t * T
         proc = n_c[chan] ** 2 * win.sigma_a**2 * T * t_c**3 / 3.0
-        v_err = (n_c[chan] * fixed_v[wind] * t_c) ** 2
-        sigma = np.sqrt(win.c_sigma_t**2 + proc + v_err + (0.01 * win.res) ** 2)
+        sigma = np.sqrt(win.c_sigma_t**2 + proc + (0.01 * win.res) ** 2)
         w = 1.0 / sigma**2
         n_g = win.g_window.size
         t_end = win.length[win.g_window] * T
         end_idx = win.offs[win.g_window] + win.length[win.g_window]
         sigma_end = np.sqrt(
-            win.res**2 / 12.0
-            + n_c[win.g_chan] ** 2
-            * (win.sigma_a**2 * T * t_end**3 / 3.0 + (fixed_v[win.g_window] * t_end) ** 2)
+            win.res**2 / 12.0 + n_c[win.g_chan] ** 2 * win.sigma_a**2 * T * t_end**3 / 3
         )
         # the start speed's prior: loose (the speed itself). Slow sliding under
         # velocity feedback oscillates within a count (0.0005 to 0.009 rad/s in
         # 20 ms, measured), which the 30 ms Gaussian averages: its speed was 4x the
-        # true one at some starts, and a window from it ran 30 counts ahead
+        # true one at some starts, and a window from it ran 30 counts ahead. Fixed
+        # at the differentiator's value (its error in the weights) the crossing
+        # residual variance was 20 instead of 0.4 at the fit
         v_sig = np.maximum(win.sigma_v0[mov], np.abs(win.v0[mov]))
         wsum = np.bincount(win.c_group, weights=w, minlength=n_g)
         total = int(win.offs[-1] + win.length[-1] + 1)
@@ -505,7 +494,7 @@ class OutputErrorEstimator:
             r_v = (x[n_free:] - 1.0) * np.abs(win.v0[mov]) / v_sig
             return np.concatenate([r_c, r_e, r_v])
 
-        # rows per window, for the sparsity pattern and the HAC ordering
+        # the window of each row, for the Jacobian's structure and the HAC ordering
         rows_w = np.concatenate([wind, win.g_window, mov])
         return fun, rows_w, mov
 
