@@ -14,6 +14,7 @@ the output-error fit on a 10-minute log in 20 s or less. Results go to the secti
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -90,10 +91,12 @@ def main() -> None:
     worst = max(t for _, _, t, _ in times)
     zs = np.array([z for *_, z in rows if np.isfinite(z)])
     verdict = "meets" if worst <= TARGET_S else "misses"
+    load = os.getloadavg()[0]  # the machine is shared: how busy it was
     lines += [
         "",
         f"Slowest output-error fit {worst:.1f} s ({verdict} the {TARGET_S:g} s "
-        f"target); |z| <= 3 for {np.mean(np.abs(zs) <= 3):.0%} of the identified values.",
+        f"target, load average {load:.1f}); |z| <= 3 for {np.mean(np.abs(zs) <= 3):.0%} of the "
+        "identified values.",
     ]
     write_section("Output error (multiple shooting)", "\n".join(lines))
     print("\n".join(lines))
