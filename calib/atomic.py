@@ -1,7 +1,7 @@
 """Atomic file output: write beside the target, fsync, then rename over it.
 
 A failure at any point leaves an existing file at the target untouched and no
-temporary file behind (DATA.md: files are written atomically).
+temporary file behind (docs/data.md: files are written atomically).
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ def numbered_copy(path: str | os.PathLike[str], data: bytes | None = None) -> Pa
     """Write ``data`` (default: the file's bytes) to ``<stem>.<n><ext>`` beside ``path``.
 
     ``n`` is the next free number; the copy is written atomically. Used to keep
-    the previous parameter file when it is replaced (DATA.md). Returns the copy,
+    the previous parameter file when it is replaced (docs/data.md). Returns the copy,
     or None if there is nothing to copy.
     """
     src = Path(path)

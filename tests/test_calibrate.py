@@ -448,7 +448,7 @@ def test_replacing_out_keeps_the_previous_file_as_a_numbered_copy(lib_run):
 
 
 def test_written_files_obey_the_ros2_loading_rules(lib_run, cli_run):
-    """DATA.md's ROS 2 loading rules on every file calibrate wrote (new, numbered
+    """docs/data.md's ROS 2 loading rules on every file calibrate wrote (new, numbered
     copy, CLI) and the shipped ones: no empty sequence, no null, one type per key."""
     from calib.model.ros2 import ros2_problems, type_conflicts
 

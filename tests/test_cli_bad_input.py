@@ -1,4 +1,4 @@
-"""Every bad input of DATA.md's list: one line naming file, channel and reason, exit 2."""
+"""Every bad input of docs/data.md's list: one line naming file, channel and reason, exit 2."""
 
 from __future__ import annotations
 

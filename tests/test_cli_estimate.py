@@ -60,7 +60,7 @@ def small_log(tmp_path_factory) -> Path:
 
 
 def test_json_is_one_object_keyed_by_the_plant_names(shipped):
-    assert set(ESTIMATED) <= set(PLANT_KEYS)  # the DATA.md plant names
+    assert set(ESTIMATED) <= set(PLANT_KEYS)  # the docs/data.md plant names
     assert {"params", "std", "identified", "diagnostics"} <= set(shipped)
     for key in ("params", "std", "identified"):
         assert isinstance(shipped[key], dict)

@@ -138,7 +138,7 @@ def json_log(
     torque_offset: float = 0.0,
     noise: float = 1e-3,
 ) -> Log:
-    """DATA.md's JSON layout: /joint/state, /joint/torque, /joint/user; signal + noise."""
+    """docs/data.md's JSON layout: /joint/state, /joint/torque, /joint/user; signal + noise."""
     rng = np.random.default_rng(seed)
     span = (n - 1) / FS
 
@@ -827,7 +827,7 @@ def _check_interpolated(run, log: Log) -> None:
     base = next(iter(log.topics.values())).ns / 1e9  # the theta topic's times
     t = run.data["t"].to_numpy()
     # on the theta topic's time base (rows outside another topic's span may be held,
-    # extrapolated or dropped: DATA.md leaves that open, so they are not checked here)
+    # extrapolated or dropped: docs/data.md leaves that open, so they are not checked here)
     assert np.isin(t, base).all()
     slower = list(log.topics.values())[1:]
     lo, hi = max(tp.ns[0] / 1e9 for tp in slower), min(tp.ns[-1] / 1e9 for tp in slower)

@@ -380,7 +380,7 @@ def test_ros2_joint_order_change_mid_bag_is_decoded_right(tmp_path):
 
 
 def test_static_test_csv_without_link_encoder(tmp_path):
-    """DATA.md: theta is a motion-log channel; a static test (f_tip, d_tip, d_axial) may
+    """docs/data.md: theta is a motion-log channel; a static test (f_tip, d_tip, d_axial) may
     omit it, and inspect says what the log can serve."""
     import pandas as pd
 

@@ -1,4 +1,4 @@
-"""calib.model.mechanics against MODEL.md: the fact table, the Stribeck curve,
+"""calib.model.mechanics against docs/model.md: the fact table, the Stribeck curve,
 eqs (1) to (7) solved directly, and the breakaway thresholds (11)/(13)."""
 
 from __future__ import annotations
@@ -14,12 +14,12 @@ from calib.model.params import PlantParams
 P = PlantParams()  # Table 1
 G = P.gamma
 SG, CG, TG = np.sin(G), np.cos(G), np.tan(G)
-V_FACT = 0.010  # m/s of worm surface speed, where MODEL.md tabulates its facts
+V_FACT = 0.010  # m/s of worm surface speed, where docs/model.md tabulates its facts
 SEED = 20261213
 
 
 def printed_tol(printed: str) -> float:
-    """Half a unit in the last digit MODEL.md prints (3 or 4 significant figures)."""
+    """Half a unit in the last digit docs/model.md prints (3 or 4 significant figures)."""
     return 0.5 * 10.0 ** Decimal(printed).as_tuple().exponent
 
 
@@ -29,7 +29,7 @@ def link_speed(v: float) -> float:
 
 
 def mu_model(v, mu_s: float, mu_d: float):
-    """MODEL.md's corrected Stribeck curve, typed in independently of the code."""
+    """docs/model.md's corrected Stribeck curve, typed in independently of the code."""
     return mu_d + (mu_s - mu_d) * np.exp(-np.abs(v) / (P.epsilon * CG))
 
 
@@ -49,7 +49,7 @@ def random_states(rng: np.random.Generator, n: int = 400):
 # --------------------------------------------------------------------------- fact table
 
 FACTS = [
-    # (direction s, 1/Delta_a, 1/Delta_b, J_T) as printed in MODEL.md
+    # (direction s, 1/Delta_a, 1/Delta_b, J_T) as printed in docs/model.md
     (+1, "6.53", "-11.50", "-3.945"),
     (-1, "-21.12", "5.16", "-12.80"),
 ]
@@ -61,7 +61,7 @@ def test_fact_table(s: int, inv_da: str, inv_db: str, j_t: str) -> None:
     # the link speed maps back to 10 mm/s at the worm; round-off only
     assert abs(m.worm_speed(thd, P.r_theta, G)) == pytest.approx(V_FACT, rel=1e-12)
     da, db = m.deltas_of(P, thd)
-    # to the digits MODEL.md prints (at least 3 significant figures)
+    # to the digits docs/model.md prints (at least 3 significant figures)
     assert 1.0 / da == pytest.approx(float(inv_da), abs=printed_tol(inv_da))
     assert 1.0 / db == pytest.approx(float(inv_db), abs=printed_tol(inv_db))
     assert m.J_T_of(P, thd) == pytest.approx(float(j_t), abs=printed_tol(j_t))
@@ -71,12 +71,12 @@ def test_J_T_negative_and_J_theta_small() -> None:
     for s in (1.0, -1.0):
         j_t = m.J_T_of(P, s * link_speed(V_FACT))
         assert j_t < 0.0
-        # MODEL.md: J_theta is "about 1 %" of |J_T|; 0.5 % to 1.6 % with Table 1, so < 2 %
+        # docs/model.md: J_theta is "about 1 %" of |J_T|; 0.5 % to 1.6 % with Table 1, so < 2 %
         assert P.J_theta / abs(j_t) < 0.02
 
 
 def test_reduction_ratio() -> None:
-    # to the digits MODEL.md prints (73.39)
+    # to the digits docs/model.md prints (73.39)
     assert P.r_theta / (P.r_alpha * TG) == pytest.approx(73.39, abs=printed_tol("73.39"))
     # the property is the same formula; round-off only
     assert pytest.approx(P.r_theta / (P.r_alpha * TG), rel=1e-12) == P.N
@@ -85,7 +85,7 @@ def test_reduction_ratio() -> None:
 
 def test_sliding_speed_per_link_speed() -> None:
     v_s = m.worm_speed(1.0, P.r_theta, G) / CG  # v_s = xdot / cos(gamma) at 1 rad/s
-    # to the digits MODEL.md prints (0.4777 m/s)
+    # to the digits docs/model.md prints (0.4777 m/s)
     assert v_s == pytest.approx(0.4777, abs=printed_tol("0.4777"))
 
 
@@ -114,7 +114,7 @@ def test_mu_stribeck_curve(worm: str) -> None:
     assert np.all((mv <= mu_s) & (mv >= mu_d))
     # even in v: |v| enters only through np.abs, so exactly equal
     assert np.array_equal(mu(-v_far), mu(v_far))
-    # the code is MODEL.md's corrected formula; round-off only
+    # the code is docs/model.md's corrected formula; round-off only
     np.testing.assert_allclose(mv, mu_model(v, mu_s, mu_d), rtol=1e-14)
 
 
@@ -194,7 +194,7 @@ def _eq2_minus_eq7(sign_fsb: float):
 
 
 def test_eq7_is_eq2_with_forces_of_eqs_1_3() -> None:
-    r2, r7, scale = _eq2_minus_eq7(sign_fsb=-1.0)  # MODEL.md's corrected sign
+    r2, r7, scale = _eq2_minus_eq7(sign_fsb=-1.0)  # docs/model.md's corrected sign
     # an algebraic identity: equal up to round-off, relative to the largest term of the
     # balance (the residuals are differences of terms up to ~30 N m)
     assert np.all(np.abs(r2 - r7) <= 1e-9 * scale)

@@ -25,7 +25,7 @@ from calib.model.ros2 import ros2_problems
 
 SHIPPED = Path(__file__).resolve().parents[1] / "datasets" / "params" / "paper-table1.yaml"
 
-# MODEL.md, Table 1 (plus the rigid-mesh zeros of DATA.md's layout), typed in here
+# docs/model.md, Table 1 (plus the rigid-mesh zeros of docs/data.md's layout), typed in here
 # independently of the PlantParams defaults.
 TABLE1_PLANT = {
     "J_theta": 0.062833,
@@ -47,7 +47,7 @@ TABLE1_PLANT = {
     "end_float_compliance": 0.0,
     "link_compliance": 0.0,
 }
-# MODEL.md Table 2 gains (both directions) and the controller values of the brief.
+# docs/model.md Table 2 gains (both directions) and the controller values of the brief.
 TABLE2_GAINS = {"Kp": 5000.0, "Ki": 1000.0, "Kd": 100.0}
 CONTROLLER = {
     "rate_hz": 600.0,
@@ -122,7 +122,7 @@ def test_shipped_file_calibration_block_and_comment() -> None:
 
 
 def test_shipped_reduction_ratio() -> None:
-    # 4 significant figures as MODEL.md prints N = 73.39
+    # 4 significant figures as docs/model.md prints N = 73.39
     assert load_params(SHIPPED).plant.N == pytest.approx(73.39, abs=0.005)
 
 
@@ -175,7 +175,7 @@ def test_round_trip_other_node(tmp_path: Path) -> None:
 @pytest.mark.parametrize("layout", ["slashed", "nested"])
 def test_node_under_namespaces_is_read_and_kept(tmp_path: Path, layout: str) -> None:
     """ROS 2 accepts ``/ns/node: ros__parameters:`` and ``ns: node: ros__parameters:``
-    (DATA.md, "ROS 2 loading rules"); both are the node ``/robot1/arm/dual_worm_joint``,
+    (docs/data.md, "ROS 2 loading rules"); both are the node ``/robot1/arm/dual_worm_joint``,
     found by its name, and written back as one slashed key that rcl reads the same."""
     body = shipped_doc()[DEFAULT_NODE]
     doc = ({"/robot1/arm/dual_worm_joint": body} if layout == "slashed"

@@ -40,7 +40,7 @@ def test_steady_windows_pass_and_stalls_are_caught(seed):
 
 
 def test_a_stick_slip_controller_is_caught():
-    """Link encoder in the position loop: slow sliding chatters (MODEL.md)."""
+    """Link encoder in the position loop: slow sliding chatters (docs/model.md)."""
     rms, steady, stalled = _windows(Mismatch("stick-slip", position_source="link"), 1)
     assert stalled.sum() > 5 * max(steady.sum(), 1)
     assert np.mean(rms[stalled] > RESID_MAX) >= 0.9

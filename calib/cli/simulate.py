@@ -1,4 +1,4 @@
-"""``calib simulate``: run the closed-loop rig and write a DATA.md log."""
+"""``calib simulate``: run the closed-loop rig and write a docs/data.md log."""
 
 from __future__ import annotations
 
@@ -70,7 +70,7 @@ def simulate_command(
         Path | None, typer.Option("--map", help="mapping file of a replayed log")
     ] = None,
 ) -> None:
-    """Run the closed-loop simulator and write a log (DATA.md) with the plant as truth."""
+    """Run the closed-loop simulator and write a log (docs/data.md) with the plant as truth."""
     try:
         err, duration = run_simulation(
             plant, controller, profile, duration, out, single_worm, backlash, seed, format, map

@@ -25,7 +25,7 @@ def _clean(x: float) -> float | None:
 
 def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls",
              prior_std: dict[str, float] | None = None) -> dict[str, Any]:  # fmt: skip
-    """Estimates keyed by DATA.md plant names: ``params``, ``std``, ``identified``, ...
+    """Estimates keyed by docs/data.md plant names: ``params``, ``std``, ``identified``, ...
 
     ``prior_std``: the prior's std per plant key (``parameters.prior_std`` of the
     input file); the parameters left frozen carry it into the std of the others

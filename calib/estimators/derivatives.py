@@ -1,7 +1,7 @@
 """Link speed and acceleration from encoder angles: one zero-phase Gaussian filter.
 
 The finest position channel is used: the worm encoders divided by the ratio N
-(7.3 times finer than the link encoder at 2000 counts/rev; MODEL.md), averaged
+(7.3 times finer than the link encoder at 2000 counts/rev; docs/model.md), averaged
 over both worms on a dual-worm rig, else the link encoder. Speed and
 acceleration are the first and second derivatives of the position smoothed by a
 Gaussian kernel ``g``: ``theta_dot = g' * theta``, ``theta_ddot = g'' * theta``,
@@ -10,7 +10,7 @@ both sides, eq (7) still holds exactly for the filtered signals wherever it is
 linear (one direction of motion, friction past the Stribeck region); a
 Savitzky-Golay second derivative is a different filter from the SG smoother and
 biases the inertias (docs/estimators.md). Each segment between gaps is filtered
-on its own (DATA.md), and the kernel half-width (4 sigma) at each segment end is
+on its own (docs/data.md), and the kernel half-width (4 sigma) at each segment end is
 marked invalid.
 """
 

@@ -47,7 +47,7 @@ from calib.model.params import PlantParams
 ACF_LAGS = 25  # lags (in used samples) of the residual correlation diagnostics
 
 #: the timing check's shift of the angle derivatives against the torques, in samples:
-#: half a period (0.83 ms at 600 Hz), the difference between DATA.md's "held" and
+#: half a period (0.83 ms at 600 Hz), the difference between docs/data.md's "held" and
 #: "sampled" torque conventions, the scale of what a rig's logging leaves ambiguous
 TIMING_SHIFT = 0.5
 
@@ -207,7 +207,7 @@ class LeastSquaresEstimator:
 
             tu_f, thd, thdd = f0(d["tau_u"].to_numpy()), kin.theta_dot, kin.theta_ddot
             if run.metadata.get("torque_timing", "held") == "held":
-                # DATA.md: row k's motor torques act over [t_k, t_k + 1/f_s); angles and
+                # docs/data.md: row k's motor torques act over [t_k, t_k + 1/f_s); angles and
                 # tau_u are sampled at t_k. Put everything at the middle of the period:
                 # half a period of skew is a phase lag that J_T turns into a damping
                 # error of J_T w^2 T/2 (docs/estimators.md)
@@ -483,7 +483,7 @@ class LeastSquaresEstimator:
     def _timing_bias(self, runs: Sequence[Run], prior: PlantParams, frozen: set[str]) -> None:
         """Add the estimate's sensitivity to the channels' relative timing to its std.
 
-        DATA.md's timing (torques held over the period, angles at its start) is
+        docs/data.md's timing (torques held over the period, angles at its start) is
         the model; a rig's latching, and the current loop's shape within the
         period, are known only to a fraction of it. The parameters that rest on
         the phase between speed and torque (the dampings, when speed follows the

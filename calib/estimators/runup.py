@@ -61,7 +61,7 @@ CONTEXT_REL = {
     "C_beta": 0.05,
 }
 NAMES = ("mu_s_alpha", "mu_s_beta", "epsilon")
-#: the logged motor torque is the current measured over each period (DATA.md): what
+#: the logged motor torque is the current measured over each period (docs/data.md): what
 #: acted, so it is applied as is, not through the current loop a second time
 RUNUP_SIM = SimConfig(quantize=False, t_current=1e-9)
 

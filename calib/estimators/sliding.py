@@ -1,7 +1,7 @@
 """Steady sliding or stick-slip, per window, from the encoders' count-crossing times.
 
 Slow closed-loop motion is steady on one rig and stick-slips on another (the
-controller's feedback decides; MODEL.md, "Identification facts"). Equation error
+controller's feedback decides; docs/model.md, "Identification facts"). Equation error
 over stick-slip is biased: the smoothing filter averages a stuck phase, where the
 friction is static and indeterminate, with a fast one. Only the windows that
 stick-slip are to be dropped, not all slow motion.

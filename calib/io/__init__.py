@@ -7,7 +7,7 @@ Formats, chosen by file name (case-insensitive):
   or ROS 2 layout (:mod:`calib.io.mcap_ros2`, ``format="ros2"``); on reading,
   the layout is detected from the schemas in the file.
 
-All channels are SI (s, rad, N m, N, m); see DATA.md.
+All channels are SI (s, rad, N m, N, m); see docs/data.md.
 """
 
 from __future__ import annotations

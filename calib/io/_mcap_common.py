@@ -32,7 +32,7 @@ METADATA_NAME = "calib"
 #: ``Run.ingest`` key the readers set when a channel had to be interpolated.
 ALIGNMENT_KEY = "alignment"
 
-#: A gap longer than this many sample periods splits a run (DATA.md); a channel
+#: A gap longer than this many sample periods splits a run (docs/data.md); a channel
 #: sparser than that cannot be interpolated onto theta's times.
 GAP_PERIODS = 10.0
 
@@ -116,7 +116,7 @@ Layout = Literal["json", "ros2"]
 
 
 def detect_layout(path: Path) -> Layout:
-    """Which of DATA.md's two MCAP layouts ``path`` uses, from its schemas.
+    """Which of docs/data.md's two MCAP layouts ``path`` uses, from its schemas.
 
     Channels with ``message_encoding: json`` (schema ``jsonschema``) mean the
     JSON layout; ``cdr`` with ``ros2msg`` schemas mean ROS 2. Other channels

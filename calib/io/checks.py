@@ -11,7 +11,7 @@ import pandas as pd
 from calib.io.errors import LogError
 from calib.io.run import CHANNEL_UNITS
 
-#: Channels every motion log must have (DATA.md, "Canonical channels").
+#: Channels every motion log must have (docs/data.md, "Canonical channels").
 REQUIRED_CHANNELS: tuple[str, ...] = ("t", "theta")
 
 
@@ -70,7 +70,7 @@ def check_data(path: Path, data: pd.DataFrame, required: Iterable[str] = REQUIRE
     static_test = "f_tip" in data.columns and "d_tip" in data.columns
     for name in required:
         if name == "theta" and static_test:
-            continue  # DATA.md: theta is a motion-log channel; a static test may omit it
+            continue  # docs/data.md: theta is a motion-log channel; a static test may omit it
         if name not in data.columns:
             have = ", ".join(map(str, data.columns)) or "none"
             raise LogError(path, name, f"missing channel (channels present: {have})")

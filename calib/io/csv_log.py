@@ -1,4 +1,4 @@
-"""CSV logs (DATA.md, "CSV"): ``.csv`` or gzip-compressed ``.csv.gz``.
+"""CSV logs (docs/data.md, "CSV"): ``.csv`` or gzip-compressed ``.csv.gz``.
 
 Layout written and read::
 
@@ -14,7 +14,7 @@ the same run always gives the same bytes.
 Reading: lines before the header that start with ``#`` are metadata; a ``#`` line
 without a ``:`` is a comment and is skipped, as are blank lines. Columns whose
 names are not canonical channels are ignored (a mapping file renames them;
-DATA.md, "CSV"). Columns come back in canonical order
+docs/data.md, "CSV"). Columns come back in canonical order
 (:data:`calib.io.run.CHANNEL_UNITS`).
 """
 
@@ -126,12 +126,12 @@ def _numeric_column(path: Path, name: str, col: pd.Series) -> np.ndarray:
 
 
 def read_csv(path: Path, mapping: Mapping = IDENTITY) -> Run:
-    """Read a CSV log written by :func:`write_csv` or any tool following DATA.md.
+    """Read a CSV log written by :func:`write_csv` or any tool following docs/data.md.
 
     Args:
         path: ``.csv`` or ``.csv.gz`` file.
         mapping: column names and unit conversions for logs that use other
-            names (:mod:`calib.io.mapping`); default DATA.md's names in SI.
+            names (:mod:`calib.io.mapping`); default docs/data.md's names in SI.
 
     Returns:
         Run with float64 channels in SI units (``t`` in s), the ``# key: value``
@@ -154,7 +154,7 @@ def read_csv(path: Path, mapping: Mapping = IDENTITY) -> Run:
                 if name in seen:
                     raise LogError(path, name, "duplicate column")
                 seen.add(name)
-            # canonical channel -> the column that holds it (mapping or DATA.md name)
+            # canonical channel -> the column that holds it (mapping or docs/data.md name)
             sources = {c: mapping.column(c) for c in CHANNEL_UNITS}
             sources = {c: col for c, col in sources.items() if col in seen}
             for c in mapping.channels:

@@ -9,7 +9,7 @@ class LogError(ValueError):
     """A log file that cannot be used (or a run that cannot be written).
 
     The message is always one line, ``"<path>: <channel or 'file'>: <reason>"``,
-    so that the CLI can print it as it is (DATA.md, "Bad input").
+    so that the CLI can print it as it is (docs/data.md, "Bad input").
 
     Attributes:
         path: the file concerned.

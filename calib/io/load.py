@@ -21,7 +21,7 @@ class Loaded:
 
 
 def load_runs(paths: Iterable[str | Path], mapping: Mapping | str | Path | None = None) -> Loaded:
-    """Read every log; a bad one is skipped (DATA.md, "Bad input"), never fatal here.
+    """Read every log; a bad one is skipped (docs/data.md, "Bad input"), never fatal here.
 
     Raises:
         LogError: only for a bad mapping file, which concerns every log.

@@ -1,6 +1,6 @@
 """Mapping files: logs that use other column/topic/joint names or other units.
 
-A mapping file (YAML, DATA.md "CSV") maps canonical channels to what a log
+A mapping file (YAML, docs/data.md "CSV") maps canonical channels to what a log
 calls them, and converts values to SI::
 
     t:       {column: time_ms, unit: ms}               # CSV column
@@ -16,7 +16,7 @@ field path, dotted) and for ``sensor_msgs/msg/JointState`` topics ``joint``
 (the name whose index selects ``position``/``velocity``/``effort``);
 ``scale`` (default 1), ``offset`` (default 0) and ``unit`` (default SI): the
 value in SI is ``unit_factor * (scale * raw + offset)``. Channels not named
-keep DATA.md's default names.
+keep docs/data.md's default names.
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ class ChannelMap:
 
 @dataclass(frozen=True)
 class Mapping:
-    """A parsed mapping file; empty means DATA.md's default names and SI units."""
+    """A parsed mapping file; empty means docs/data.md's default names and SI units."""
 
     channels: dict[str, ChannelMap] = field(default_factory=dict)
     source: Path | None = None

@@ -1,4 +1,4 @@
-"""MCAP logs in DATA.md's JSON layout (``message_encoding: json``, schema ``jsonschema``).
+"""MCAP logs in docs/data.md's JSON layout (``message_encoding: json``, schema ``jsonschema``).
 
 Topics and keys (each message a flat JSON object; keys are channel names, values
 numbers in SI units):

@@ -1,4 +1,4 @@
-"""MCAP logs in DATA.md's ROS 2 layout (``message_encoding: cdr``, schema ``ros2msg``).
+"""MCAP logs in docs/data.md's ROS 2 layout (``message_encoding: cdr``, schema ``ros2msg``).
 
 Layout written and read (what ``ros2 bag record -s mcap`` of these topics gives):
 
@@ -17,12 +17,12 @@ Layout written and read (what ``ros2 bag record -s mcap`` of these topics gives)
     Written only if the run has ``tau_u``.
 ``/joint_demand`` -- ``sensor_msgs/msg/JointState``
     ``name`` = [``joint``], ``position`` = [``theta_d``] (rad), ``velocity`` and
-    ``effort`` empty. Not in DATA.md's list; written only if the run has
+    ``effort`` empty. Not in docs/data.md's list; written only if the run has
     ``theta_d``.
 
 Header stamps and log times (= publish times) are the sample time,
 ``round(t * 1e9)`` ns; ``frame_id`` is empty. The reader uses the log time
-(DATA.md) and puts every channel on the ``/joint_states`` time base (see
+(docs/data.md) and puts every channel on the ``/joint_states`` time base (see
 :func:`calib.io._mcap_common.assemble`). The static-test channels (``f_tip``,
 ``d_tip``, ``d_axial``) have no ROS 2 topic here: writing them raises
 :class:`LogError` (use the JSON layout or CSV). ``Run.metadata`` goes into one
@@ -274,7 +274,7 @@ def _at(values: Any, i: int) -> float:
     return float(values[i]) if i < len(values) else math.nan
 
 
-#: channel -> (topic, joint name or None, field path): DATA.md's ROS 2 layout
+#: channel -> (topic, joint name or None, field path): docs/data.md's ROS 2 layout
 DEFAULT_SOURCES: dict[str, tuple[str, str | None, str]] = {
     "theta": (JOINT_STATES, JOINT_NAME, "position"),
     "phi_alpha": (JOINT_STATES, "worm_alpha", "position"),
@@ -287,7 +287,7 @@ DEFAULT_SOURCES: dict[str, tuple[str, str | None, str]] = {
 
 
 def sources(mapping: Mapping) -> dict[str, tuple[str, str | None, str]]:
-    """Where each channel is read from: DATA.md's defaults overridden by ``mapping``."""
+    """Where each channel is read from: docs/data.md's defaults overridden by ``mapping``."""
     out = dict(DEFAULT_SOURCES)
     for channel, cm in mapping.channels.items():
         topic, joint, field = out.get(channel, (None, None, channel))

@@ -1,7 +1,7 @@
 """The canonical run: one logged (or simulated) experiment in SI units.
 
 Every stage after ingest consumes a :class:`Run`. Channels are the canonical
-names of DATA.md (``t``, ``theta``, ``tau_u``, ``tau_m_alpha``, ...), all SI.
+names of docs/data.md (``t``, ``theta``, ``tau_u``, ``tau_m_alpha``, ...), all SI.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-#: Canonical channels and their SI units (DATA.md, "Canonical channels").
+#: Canonical channels and their SI units (docs/data.md, "Canonical channels").
 CHANNEL_UNITS: dict[str, str] = {
     "t": "s",
     "theta": "rad",
@@ -65,7 +65,7 @@ class Run:
     def segments(self, tolerance_periods: float = 10.0) -> list[slice]:
         """Row slices between gaps in time longer than ``tolerance_periods`` periods.
 
-        DATA.md: a gap is not an error; derivatives and filters never span one.
+        docs/data.md: a gap is not an error; derivatives and filters never span one.
         """
         t = self.data["t"].to_numpy()
         if t.size < 2:

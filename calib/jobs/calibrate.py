@@ -31,7 +31,7 @@ from calib.io.run import Run
 from calib.model.params import ParameterFile, dump_params, load_params
 from calib.validation.closed_loop import ValidationResult, validate
 
-#: channels every motion log must have for friction calibration (DATA.md)
+#: channels every motion log must have for friction calibration (docs/data.md)
 MOTION_CHANNELS = ("theta", "tau_u", "tau_m_alpha")
 
 #: relative change below which an identified value is "the same" (not in ``updated``)

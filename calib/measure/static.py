@@ -6,9 +6,9 @@ Per step (a plateau of the force) the test logs the tip deflection ``d_tip``
 (m, external gauge) and either the worm's axial displacement ``d_axial`` (m) or
 the link angle ``theta`` (rad). The wheel's rotation due to end-float is
 ``delta_theta = d_axial / r_theta`` (the thread's axial travel equals the
-wheel's surface travel, ``z = x tan(gamma)`` in MODEL.md) or ``delta_theta``
+wheel's surface travel, ``z = x tan(gamma)`` in docs/model.md) or ``delta_theta``
 read from the encoder; its share of the tip deflection is ``L delta_theta``;
-link/shaft flexibility is the rest, ``d_tip - L delta_theta`` (MODEL.md).
+link/shaft flexibility is the rest, ``d_tip - L delta_theta`` (docs/model.md).
 
 Each share ``q`` (m at the tip) is fitted over the steps by linear least squares:
 
@@ -35,7 +35,7 @@ from calib.io.run import Run
 from calib.measure.backlash import resolution
 from calib.model.params import PlantParams
 
-DEFAULT_LEVER_M = 0.4  # MODEL.md: link length to the tool tip
+DEFAULT_LEVER_M = 0.4  # docs/model.md: link length to the tool tip
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,7 @@ class StaticResult:
         end_float_source: ``"d_axial"`` or ``"theta"``.
         end_float_compliance(_std): rad/(N m) at the link.
         end_float_mm_per_N(_std), link_mm_per_N(_std), total_mm_per_N(_std): mm/N.
-        link_compliance(_std): m/N at the tip (DATA.md ``link_compliance``).
+        link_compliance(_std): m/N at the tip (docs/data.md ``link_compliance``).
         end_float_play(_std): worm axial play, m (None if the load never reversed);
             ``end_float_play_rad``: the same as link rotation, rad.
         end_float_hysteresis(_std), link_hysteresis(_std): m at the tip.

@@ -10,7 +10,7 @@ friction hysteresis of the link/shaft (a play operator on the force).
 Physics (docs/measurement.md): end-float turns the wheel, and so the link, by
 ``delta_theta = c_ef f L + x_p / r_theta`` (``x_p`` the worm's position in its
 axial play); the worm's axial displacement is ``d_axial = r_theta delta_theta``
-(the thread's axial travel equals the wheel's surface travel, MODEL.md's
+(the thread's axial travel equals the wheel's surface travel, docs/model.md's
 ``z = x tan(gamma)``); the tip moves by ``L delta_theta`` plus the link/shaft
 bending ``d_link``. Sensors: link encoder (floor, 20 000 counts/rev), dial or
 LVDT gauges (1 um resolution, 0.5 um noise), load cell (0.02 N noise).

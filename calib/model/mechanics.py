@@ -1,11 +1,11 @@
-"""Case-I mechanics of the dual-worm joint (MODEL.md), vectorised and defined once.
+"""Case-I mechanics of the dual-worm joint (docs/model.md), vectorised and defined once.
 
 The primitive kernels (``mu_stribeck``, ``delta``, ``reflected``, ...) take only
 floats or numpy arrays and use nothing but numpy ufuncs, so the simulator
 compiles the very same functions with numba. The ``*_of`` wrappers take a
 :class:`~calib.model.params.PlantParams`.
 
-Notation (MODEL.md): ``s`` is the direction of motion (+1 clockwise, -1
+Notation (docs/model.md): ``s`` is the direction of motion (+1 clockwise, -1
 anticlockwise), ``v`` the worm surface speed in m/s (``xdot`` for alpha,
 ``ydot`` for beta), ``sigma`` the flank orientation (+1 for a flank that pushes
 the wheel in +theta, as alpha's leading flank does; -1 for beta's leading
@@ -23,7 +23,7 @@ FloatOrArray = float | NDArray[np.float64]
 
 
 def mu_stribeck(v: ArrayLike, mu_s: float, mu_d: float, epsilon: float, gamma: float):
-    """Stribeck friction coefficient (MODEL.md eq 4/5, exponent sign corrected).
+    """Stribeck friction coefficient (docs/model.md eq 4/5, exponent sign corrected).
 
     ``mu(v) = mu_d + (mu_s - mu_d) * exp(-|v| / (epsilon cos gamma))``, v in m/s.
     """
@@ -31,7 +31,7 @@ def mu_stribeck(v: ArrayLike, mu_s: float, mu_d: float, epsilon: float, gamma: f
 
 
 def delta(mu: ArrayLike, s: ArrayLike, gamma: float, sigma: ArrayLike):
-    """Mesh factor Delta of a flank (MODEL.md eq 6).
+    """Mesh factor Delta of a flank (docs/model.md eq 6).
 
     ``sigma=+1`` gives Delta_alpha, ``sigma=-1`` Delta_beta:
     ``(sin g + sigma mu s cos g) / (cos g - sigma mu s sin g)``.

@@ -1,10 +1,10 @@
-"""The joint's parameter set and the DATA.md controller parameter file.
+"""The joint's parameter set and the docs/data.md controller parameter file.
 
 The file is YAML in the ROS 2 parameter-file layout::
 
     <node>:
       ros__parameters:
-        plant: {...}        # SI values, MODEL.md names
+        plant: {...}        # SI values, docs/model.md names
         controller: {...}
         calibration: {...}  # optional on input
 
@@ -36,7 +36,7 @@ class ParameterFileError(ValueError):
 
 @dataclass(frozen=True)
 class PlantParams:
-    """Plant parameters (SI), names as in MODEL.md / DATA.md.
+    """Plant parameters (SI), names as in docs/model.md / docs/data.md.
 
     Inertias in kg m^2, dampings in N m s/rad, radii in m, ``gamma`` in rad,
     friction coefficients dimensionless, ``epsilon`` in m/s, ``backlash`` in
@@ -95,7 +95,7 @@ class Gains:
 
 @dataclass(frozen=True)
 class ControllerParams:
-    """Controller section (DATA.md). Torques in N m at the worm shaft."""
+    """Controller section (docs/data.md). Torques in N m at the worm shaft."""
 
     rate_hz: float = 600.0
     K_u: float = 0.01
@@ -104,7 +104,7 @@ class ControllerParams:
     follower_torque: float = 0.15
     hold_torque: float = 0.02
     torque_limit: float = 0.4
-    #: optional keys this project adds (DATA.md allows more keys)
+    #: optional keys this project adds (docs/data.md allows more keys)
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -296,7 +296,7 @@ def params_from_yaml_dict(path: Path, doc: Any, node: str | None = None) -> Para
 
 
 def load_params(path: str | os.PathLike[str], node: str | None = DEFAULT_NODE) -> ParameterFile:
-    """Read and validate a DATA.md parameter file.
+    """Read and validate a docs/data.md parameter file.
 
     Args:
         path: the YAML file.
@@ -321,10 +321,10 @@ def load_params(path: str | os.PathLike[str], node: str | None = DEFAULT_NODE) -
 
 
 def dump_params(pf: ParameterFile) -> str:
-    """The YAML text of a parameter file (key order as in DATA.md)."""
+    """The YAML text of a parameter file (key order as in docs/data.md)."""
     return yaml.safe_dump(pf.to_yaml_dict(), sort_keys=False, default_flow_style=False)
 
 
 def save_params(pf: ParameterFile, path: str | os.PathLike[str]) -> None:
-    """Write a parameter file atomically (DATA.md layout)."""
+    """Write a parameter file atomically (docs/data.md layout)."""
     atomic_write_text(path, dump_params(pf))

@@ -1,4 +1,4 @@
-"""What ROS 2's parameter-file parser accepts (DATA.md, "ROS 2 loading rules").
+"""What ROS 2's parameter-file parser accepts (docs/data.md, "ROS 2 loading rules").
 
 A node loads the file through rcl_yaml_param_parser. Its rules, applied to the
 YAML text as written (event by event, so that quoting, anchors and empty values

@@ -54,7 +54,7 @@ UNITS = {
     "end_float_compliance": "rad/(N m)",
     "link_compliance": "m/N",
 }
-#: MODEL.md / the paper's Table 3: force (N), tip deflection total, end-float, link (m)
+#: docs/model.md / the paper's Table 3: force (N), tip deflection total, end-float, link (m)
 TABLE3 = ((10.0, 0.36e-3, 0.16e-3, 0.20e-3), (20.0, 0.74e-3, 0.32e-3, 0.42e-3))
 MOTION_CHANNELS = ("theta", "tau_u", "tau_m_alpha")
 

@@ -49,7 +49,7 @@ def breakaway_runs(plant: PlantParams, cycles: int = 3, follower: float = 0.15,
             res = simulate(plant, ParameterFile(), constant(0.0), tm.shape[0] / rate_hz,
                            cfg, seed=seed + 2 * c + (direction > 0),
                            open_loop_torques=tm, metadata={"test": "breakaway"})  # fmt: skip
-            # no controller runs the test: its log has no position demand (DATA.md:
+            # no controller runs the test: its log has no position demand (docs/data.md:
             # theta_d is the controller's), so nothing reads a tracking error from it
             res.run.data = res.run.data.drop(columns=["theta_d"])
             runs.append(res.run)
@@ -59,7 +59,7 @@ def breakaway_runs(plant: PlantParams, cycles: int = 3, follower: float = 0.15,
 def breakaway_log(plant: PlantParams, gap_s: float = 1.0, **kwargs) -> Run:
     """The breakaway test as one log: the runs of ``breakaway_runs`` one after another.
 
-    ``gap_s`` of no samples between events splits them into segments (DATA.md: a gap
+    ``gap_s`` of no samples between events splits them into segments (docs/data.md: a gap
     longer than 10 periods), so no filter spans two events; times follow on.
     """
     runs = breakaway_runs(plant, **kwargs)

@@ -53,7 +53,7 @@ class SimConfig:
 
 @dataclass(frozen=True)
 class ControlExtras:
-    """Controller settings beyond DATA.md's required keys (optional file keys).
+    """Controller settings beyond docs/data.md's required keys (optional file keys).
 
     Read from ``controller.<name>`` when present in the parameter file.
     """
@@ -69,7 +69,7 @@ class ControlExtras:
     accel_cutoff_hz: float = 10.0  # low-pass on the demand acceleration
     integral_limit: float = 0.01  # rad s, clamp on each direction's integral of e
     #: link acceleration demand limit, rad/s^2; 0 = half of what the follower can
-    #: carry, follower_torque / (J_follower N) (MODEL.md, "Follower torque")
+    #: carry, follower_torque / (J_follower N) (docs/model.md, "Follower torque")
     accel_limit: float = 0.0
     #: slew rate at which a worm's torque rises to the follower torque, N m/s
     follower_slew: float = 3.0

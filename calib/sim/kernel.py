@@ -15,7 +15,7 @@ their own. Contact is lost when a flank's normal force (eq 1/3) would turn
 negative and regained, with a plastic impact, when a worm's flank reaches the
 wheel. At rest the contacted system sticks (self-locking, no creep) until the
 breakaway conditions hold: eq (7) with ``mu_s`` accelerates in the direction
-tried and every contact force stays positive (MODEL.md, "In a simulator").
+tried and every contact force stays positive (docs/model.md, "In a simulator").
 Mesh and bearing compliance deflect the link quasi-statically,
 ``theta_link = theta + c tau_u`` with ``c = 1/k_tooth + end_float_compliance``.
 """
@@ -141,7 +141,7 @@ def _forces(P, tma, tmb, mu_a, mu_b, s, thd, acc, ca, cb):
 
 @njit(cache=True)
 def _breakaway(P, tu, tma, tmb, ca, cb):
-    """Static friction at rest (MODEL.md): the direction in which motion starts, if any.
+    """Static friction at rest (docs/model.md): the direction in which motion starts, if any.
 
     For each direction s, eq (7) with mu_s must accelerate in s and every flank
     in contact must keep a positive normal force; a flank that pushes along s
@@ -544,7 +544,7 @@ def run_kernel(P0, P_rate, K, S, tau_u_fine, noise, cmd_open, out):
         o[O_LOST_A] = lost_a
         o[O_LOST_B] = lost_b
         # the logged motor torque is the current measured over the period (what
-        # acted, DATA.md's timing), through the 12-bit ADC
+        # acted, docs/data.md's timing), through the 12-bit ADC
         if quantize:
             o[O_TAU_A_LOG] = _quantize(sum_a / nsub + S[S_TM_SIGMA] * noise[k, 3], tm_lsb, tm_fs)
             o[O_TAU_B_LOG] = _quantize(sum_b / nsub + S[S_TM_SIGMA] * noise[k, 4], tm_lsb, tm_fs)

@@ -52,10 +52,10 @@ class Mismatch:
         velocity_cutoff_hz: low-pass on the controller's backward-difference speed.
         position_source: the PID's position error from the ``worm`` encoders / N
             (slow sliding is steady) or the ``link`` encoder, whose count makes it
-            stick-slip (``MODEL.md``, "Slow sliding can be steady or stick-slip").
+            stick-slip (``docs/model.md``, "Slow sliding can be steady or stick-slip").
         t_current: the motors' current-loop time constant, s.
         timing_skew: samples by which the logged motor torques are late (+) or
-            early (-) against the angles, beyond DATA.md's "held" convention.
+            early (-) against the angles, beyond docs/data.md's "held" convention.
         mu_ratio: factor on the true ``mu_s/mu_d - 1`` per worm, relative to the
             worn joint's (1.15 = the Stribeck excess 15 % larger than assumed).
         link_scale: factor on the true ``C_theta`` and ``J_theta`` (never

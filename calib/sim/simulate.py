@@ -150,7 +150,7 @@ def simulate(
             t = 0 and ``truth_rate.*`` the rates.
 
     Returns:
-        The logged run (DATA.md channels, metadata with the plant as
+        The logged run (docs/data.md channels, metadata with the plant as
         ``truth.*``) and the true state at every control sample.
     """
     cfg = config or SimConfig()

@@ -1,4 +1,4 @@
-"""Pass/fail criteria of one simulated closed-loop run (MODEL.md, "Safety").
+"""Pass/fail criteria of one simulated closed-loop run (docs/model.md, "Safety").
 
 - tracking: ``max |theta_d - theta|`` (true link angle) below the paper's
   1.5e-3 rad, after the first ``settle_s`` (the controller's filters start at
@@ -26,7 +26,7 @@ import numpy as np
 
 from calib.sim.simulate import SimResult
 
-PAPER_ERROR = 1.5e-3  # rad, Fig 7 / MODEL.md
+PAPER_ERROR = 1.5e-3  # rad, Fig 7 / docs/model.md
 MOVING = 1e-4  # rad/s of link speed: "moving"
 FAST = 0.011  # rad/s: friction within 0.5 % of mu_d (as the LS estimator's stribeck_speed)
 AGAINST_RAD = 1e-5  # rad travelled against the user in one episode

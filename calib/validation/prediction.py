@@ -72,7 +72,7 @@ def prediction_traces(run: Run, plant: PlantParams, controller: ParameterFile,
     if k0 is None or "tau_m_alpha" not in d:
         return None
     k1 = int(np.searchsorted(t, t[k0] + max_s))
-    # never across a gap (DATA.md): a log of several test events restarts in each
+    # never across a gap (docs/data.md): a log of several test events restarts in each
     k1 = min(k1, next(g.stop for g in run.segments() if g.start <= k0 < g.stop))
     seg = d.iloc[k0:k1]
     single = "tau_m_beta" not in seg

@@ -1,8 +1,8 @@
 # The paper's Table 1 (nominal plant parameters) and Table 2 (controller gains),
-# as MODEL.md tabulates them, in the DATA.md controller parameter-file layout.
+# as docs/model.md tabulates them, in the docs/data.md controller parameter-file layout.
 # Rigid mesh as in the paper: backlash, end_float_compliance, link_compliance = 0.
 # rate_hz and torque_limit are the paper's hardware (section 5); follower_torque
-# 0.15 N m follows MODEL.md's simulation facts; hold_torque 0.02 N m is ours.
+# 0.15 N m follows docs/model.md's simulation facts; hold_torque 0.02 N m is ours.
 dual_worm_joint:
   ros__parameters:
     plant:
