@@ -427,7 +427,7 @@ def run_kernel(P0, P_rate, K, S, tau_u_fine, noise, cmd_open, out):
         pos_prev = pos_v
         thd_d_prev = thd_d
         # the position error from the link encoder (the paper's) or the worm encoders,
-        # N times finer: one link count (3.1e-4 rad) times Kp is a 1.6 rad/s^2 step,
+        # N/10 times finer: one link count (3.1e-4 rad) times Kp is a 1.6 rad/s^2 step,
         # which makes slow sliding stick-slip (docs/simulator.md)
         if pos_link:
             e = theta_d - th_m
