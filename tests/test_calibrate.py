@@ -181,7 +181,7 @@ def test_cli_calibration_section(cli_run, table1):
     assert set(cal["updated"]) == changed  # exactly the values that differ from Table 1
     assert len(cal["updated"]) == len(changed)  # no duplicates
     assert cal["validation"]["passed"] is True
-    assert "violations" not in cal["validation"]  # none, and DATA.md forbids an empty list
+    assert "violations" not in cal["validation"]  # none, and docs/data.md forbids an empty list
     gate = cal["validation"]["data_gate"]
     assert gate["passed"] is True and gate["regimes_failed"] == 0 and gate["regimes_tested"] > 0
     assert cal["validation"]["draws"] == DRAWS + max(1, DRAWS // 4)  # + around the old file
@@ -461,7 +461,7 @@ def test_replacing_out_keeps_the_previous_file_as_a_numbered_copy(lib_run):
 
 
 def test_written_files_obey_the_ros2_loading_rules(lib_run, cli_run):
-    """DATA.md's ROS 2 loading rules on every file calibrate wrote (new, numbered
+    """docs/data.md's ROS 2 loading rules on every file calibrate wrote (new, numbered
     copy, CLI) and the shipped ones: no empty sequence, no null, one type per key."""
     from calib.model.ros2 import ros2_problems, type_conflicts
 

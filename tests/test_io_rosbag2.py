@@ -44,7 +44,7 @@ def _signals(n: int = 1200) -> pd.DataFrame:
 def _db3_bag(
     folder: Path, run: Run, jitter_s: tuple[float, float] | None = None, seed: int = 3
 ) -> Path:
-    """A rosbag2 folder with SQLite 3 storage holding ``run`` in DATA.md's ROS 2 layout.
+    """A rosbag2 folder with SQLite 3 storage holding ``run`` in docs/data.md's ROS 2 layout.
 
     The header stamps are the sample times; the receive times are the stamps plus
     a delay drawn uniformly from ``jitter_s`` (s), or equal to them.

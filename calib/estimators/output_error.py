@@ -183,7 +183,7 @@ MAX_RESIDUAL_VAR = 4.0
 #: evaluations of the first, short fit after which outlying windows are dropped
 REJECT_NFEV = 6
 
-#: link speed (rad/s) below which friction is on the Stribeck curve (MODEL.md)
+#: link speed (rad/s) below which friction is on the Stribeck curve (docs/model.md)
 STRIBECK_SPEED = 0.006
 
 

@@ -9,7 +9,7 @@ Formats, chosen by file name (case-insensitive):
 - ``.db3`` (rosbag2 SQLite 3, read only) and rosbag2 folders:
   :mod:`calib.io.rosbag2`.
 
-All channels are SI (s, rad, N m, N, m); see DATA.md.
+All channels are SI (s, rad, N m, N, m); see docs/data.md.
 """
 
 from __future__ import annotations

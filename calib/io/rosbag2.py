@@ -46,7 +46,7 @@ def _unreadable(path: Path, exc: BaseException) -> LogError:
 
 
 def read_db3(path: Path, mapping: Mapping = IDENTITY) -> Run:
-    """Read a rosbag2 SQLite 3 file (``.db3``) in DATA.md's ROS 2 layout.
+    """Read a rosbag2 SQLite 3 file (``.db3``) in docs/data.md's ROS 2 layout.
 
     Times are the recorder's receive times (the ``timestamp`` column), or the
     header stamps with ``mapping.time == "header"``; channels as for

@@ -36,7 +36,7 @@ from calib.model.params import ParameterFile, dump_params, load_params
 from calib.validation.closed_loop import ValidationResult, validate, with_gate
 from calib.validation.data_gate import data_gate, has_user, split_runs
 
-#: channels every motion log must have for friction calibration (DATA.md)
+#: channels every motion log must have for friction calibration (docs/data.md)
 MOTION_CHANNELS = ("theta", "tau_u", "tau_m_alpha")
 
 #: relative change below which an identified value is "the same" (not in ``updated``)
@@ -258,7 +258,7 @@ def validate_proposal(result: CalibrationResult, runs: Sequence[Run], paths: Seq
         "not_identified": result.reasons,
         "validation": v.summary(max_violations=20),
     }
-    if not calibration["updated"]:  # DATA.md's ROS 2 rules: no empty sequence
+    if not calibration["updated"]:  # docs/data.md's ROS 2 rules: no empty sequence
         del calibration["updated"]
     for kind, m in result.measurements.items():
         calibration[f"{kind}_log"] = m["log"]

@@ -76,7 +76,7 @@ class ValidationResult:
     def summary(self, max_violations: int | None = None) -> dict:
         """The figures a parameter file and the ``--json`` output record.
 
-        No ``None`` and no empty list (DATA.md's ROS 2 loading rules): a figure
+        No ``None`` and no empty list (docs/data.md's ROS 2 loading rules): a figure
         that does not apply is left out.
         """
         out = {

@@ -69,7 +69,7 @@ from calib.validation.criteria import DEADBAND
 
 HOLDOUT = 0.3  # fraction of each segment held out of the fit (its end)
 MIN_SPLIT_SAMPLES = 200  # a shorter segment is not split: it all goes to the fit
-STRIBECK_SPEED = 0.006  # rad/s of link speed: the Stribeck region below (MODEL.md)
+STRIBECK_SPEED = 0.006  # rad/s of link speed: the Stribeck region below (docs/model.md)
 TRANSIENT_ACCEL = 0.02  # rad/s^2: |theta_ddot| above which a sample is a transient
 MIN_SPEED = 0.001  # rad/s: slowest sample the gate uses (the fit's is 0.004)
 Z = 4.0  # statistical level, standard errors
@@ -98,7 +98,7 @@ def has_user(run: Run) -> bool:
 def split_holdout(run: Run, holdout: float = HOLDOUT) -> tuple[Run, Run | None]:
     """The run's fit part and held-out part: the last ``holdout`` of each segment held out.
 
-    Each segment between gaps (DATA.md) is cut at ``1 - holdout`` of its length;
+    Each segment between gaps (docs/data.md) is cut at ``1 - holdout`` of its length;
     the fit part keeps the beginnings, the held-out part the ends, so that both
     keep every regime of a log whose use is stationary, and no filter spans the
     cut (the removed rows are a gap of at least ``MIN_SPLIT_SAMPLES * holdout``
