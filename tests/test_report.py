@@ -40,7 +40,6 @@ from calib.report import (
 )
 from calib.sim.profiles import eq21
 from calib.sim.simulate import simulate
-from calib.validation.prediction import prediction_check, prediction_traces
 from tests.conftest import DATASETS
 
 PAPER = DATASETS / "params" / "paper-table1.yaml"
@@ -243,7 +242,7 @@ def _assert_every_section_with_images(html: str, expect_absent: tuple[str, ...] 
 def test_full_report_has_every_section_and_its_images(full):
     page = _assert_every_section_with_images(full["html"])
     pngs = decode_pngs(full["html"])
-    assert len(pngs) == len(full["report"].figures) >= len(PLOTTED) + 1  # torque + position
+    assert len(pngs) == len(full["report"].figures) >= len(PLOTTED) + 1  # torque + replay
     assert sum(len(s["imgs"]) for s in page.sections.values()) == len(pngs)
     summary = page.sections["summary"]["text"]
     assert "Validation: PASSED" in summary
@@ -424,17 +423,6 @@ def test_a_bad_log_next_to_a_good_one_is_skipped_with_a_warning(work, tmp_path):
     assert report.section("model-fit").present
     with pytest.raises(ReportInputError, match=str(bad)):
         build_report(work["new"], logs=[bad])  # none readable: an error, not a warning
-
-
-def test_prediction_traces_are_what_prediction_check_scores(work):
-    from calib.estimators.diagnostics import fit_percent
-
-    run, pf = read_run(WORN_LOG), load_params(work["new"])
-    tr = prediction_traces(run, pf.plant, pf)
-    check = prediction_check(run, pf.plant, pf)
-    assert tr is not None and tr["theta"].size == tr["theta_hat"].size == tr["t"].size
-    assert check["fit_percent"] == fit_percent(tr["theta"], tr["theta_hat"])
-    assert check["start_s"] == tr["start_s"] == pytest.approx(tr["t"][0])
 
 
 # ---------------------------------------------------------------------- the browser

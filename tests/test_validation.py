@@ -19,7 +19,7 @@ from calib.sim.simulate import SimResult, simulate
 from calib.validation.closed_loop import validate
 from calib.validation.criteria import PAPER_ERROR, RELEASE_S, check_run
 from calib.validation.draws import draw_plants
-from calib.validation.prediction import prediction_check
+from calib.validation.replay import replay_traces
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE1 = ROOT / "datasets" / "params" / "paper-table1.yaml"
@@ -229,40 +229,28 @@ def test_validate_rejects_zero_draws(worn):
         validate(worn, worn.plant, draws=0)
 
 
-# ---------------------------------------------------------------- prediction_check
-def test_prediction_of_the_true_plant_fits_its_log(worn, table1, excite_run):
-    p = prediction_check(excite_run, worn.plant, table1)
-    # the true plant, driven open loop by the logged torques from a moment of rest,
-    # reproduces theta up to the encoder's 3.1e-4 rad and the sensor noise: > 90 %
-    assert p["fit_percent"] > 90.0
-    t = excite_run.data["t"].to_numpy()
-    span = t[-1] - t[0]
-    assert p["start_s"] >= 0.7 * span  # the held-out last 30 %
-    # n samples from start_s to the end (the last one held a period; the log's period is
-    # rounded to 1e-9 s, so allow a second period)
-    assert 0.0 < p["duration_s"] <= span - p["start_s"] + 2.0 / RATE
-    assert p["rms_error_rad"] < 10 * 2 * math.pi / SimConfig().link_counts
-    # the Table 1 plant (friction 10-25 % low) slides where the worn joint does not
-    old = prediction_check(excite_run, table1.plant, table1)
-    assert old["fit_percent"] < p["fit_percent"] - 50.0
-    assert old["rms_error_rad"] > 10 * p["rms_error_rad"]
+# ---------------------------------------------------------------- replay (plots only)
+def test_replay_follows_the_log_and_tells_the_files_apart(worn, table1, excite_run):
+    """The closed-loop replay (report plots) of the log's own controller: the worn
+    joint's true file replays it to within a few link counts; Table 1's plant (friction
+    10-25 % low) under Table 1's estimates tracks as well (the controller cancels what it
+    believes), so the replayed angle cannot tell them apart while the torques can."""
+    true = replay_traces(excite_run, dataclasses.replace(table1, plant=worn.plant))
+    stale = replay_traces(excite_run, table1)
+    assert true is not None and stale is not None
+    assert true.t.size == true.theta.size == true.theta_replay.size == true.tau_lead.size
+    assert true.t[-1] <= 30.0 + 1e-9 and true.t[0] == 0.0
+    count = 2 * math.pi / SimConfig().link_counts
+    # the user's torque drives both; tracking is within a few counts of the demand
+    assert true.theta_rms < 20 * count and stale.theta_rms < 20 * count
+    # the leader torque of the true plant is the logged one up to the controller's
+    # noise; the stale plant needs 10-25 % less friction torque
+    assert true.tau_rms < stale.tau_rms
 
 
-def test_prediction_never_spans_a_gap(worn, table1):
-    """A breakaway test is one log of separate events (each restarts from theta = 0)."""
+def test_replay_needs_a_user(worn):
     run = read_run(ROOT / "datasets" / "logs" / "worn-breakaway.mcap")
-    segs = run.segments()
-    assert len(segs) == 6
-    p = prediction_check(run, worn.plant, table1)
-    t = run.data["t"].to_numpy()
-    start = int(np.searchsorted(t, t[0] + p["start_s"]))
-    seg = next(g for g in segs if g.start <= start < g.stop)
-    # the window ends with its event (one period of rounding), not at the log's end
-    assert p["duration_s"] <= t[seg.stop - 1] - t[start] + 2.0 / RATE
-    # within one event the true plant reproduces the breakaway and the run-up
-    assert p["fit_percent"] > 90.0
-    # Table 1's mu_s (20 % low) breaks away early: the prediction runs off
-    assert prediction_check(run, table1.plant, table1)["fit_percent"] < p["fit_percent"] - 50
+    assert replay_traces(run, worn) is None  # a breakaway test: hands off, nothing to replay
 
 
 # ---------------------------------------------------------------- calib validate

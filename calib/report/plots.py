@@ -82,41 +82,33 @@ def torque_fit(
     return png(fig)
 
 
-def position_prediction(traces: Sequence[dict[str, Any]]) -> bytes:
-    """Held-out theta: logged against the open-loop predictions (one panel per log)."""
-    n = len(traces)
-    fig = _figure(11, 2.8 * n)
-    axes = np.atleast_1d(fig.subplots(n, 1, squeeze=False)[:, 0])
-    for ax, tr in zip(axes, traces, strict=True):
-        t = tr["t"]
-        k = thin(t.size)
-        ax.plot(t[k], tr["theta"][k], "-", color=DATA, lw=1.6, label="logged θ")
-        ax.plot(
-            t[k],
-            tr["theta_hat"][k],
-            "-",
-            color=NEW,
-            lw=1.0,
-            label=f"new plant, fit {tr['fit_percent']:.1f} %",
-        )
-        if tr.get("theta_hat_old") is not None:
-            ax.plot(
-                t[k],
-                tr["theta_hat_old"][k],
-                "--",
-                color=OLD,
-                lw=1.0,
-                label=f"previous plant, fit {tr['old_fit_percent']:.1f} %",
-            )
-        lo = float(min(tr["theta"].min(), tr["theta_hat"].min()))
-        hi = float(max(tr["theta"].max(), tr["theta_hat"].max()))
-        pad = 0.25 * max(hi - lo, 1e-4)
-        ax.set_ylim(lo - pad, hi + pad)  # a far-off previous prediction is clipped
-        ax.set_title(tr["log"], fontsize=9)
-        ax.set_xlabel("t (s)")
-        ax.set_ylabel("θ (rad)")
-        ax.legend(loc="best", fontsize=8)
-        _grid(ax)
+def replay(rows: Sequence[tuple[Any, Any]]) -> bytes:
+    """Logged vs closed-loop replayed link angle and leader torque, per log (new, old)."""
+    n = len(rows)
+    fig = _figure(11, 4.6 * n)
+    axes = fig.subplots(2 * n, 1, squeeze=False)[:, 0]
+    for i, (new, old) in enumerate(rows):
+        k = thin(new.t.size)
+        for ax, (logged, rep, oldrep, unit) in zip(
+            axes[2 * i : 2 * i + 2],
+            (
+                (new.theta, new.theta_replay, None if old is None else old.theta_replay,
+                 "θ (rad)"),
+                (new.tau_lead, new.tau_lead_replay, None if old is None else old.tau_lead_replay,
+                 "leader torque (N m)"),
+            ),
+            strict=True,
+        ):  # fmt: skip
+            ax.plot(new.t[k], logged[k], "-", color=DATA, lw=1.6, label="logged")
+            ax.plot(new.t[k], rep[k], "-", color=NEW, lw=1.0, label="replayed, new file")
+            if oldrep is not None:
+                ax.plot(new.t[k], oldrep[k], "--", color=OLD, lw=1.0,
+                        label="replayed, previous file")  # fmt: skip
+            ax.set_ylabel(unit)
+            ax.set_xlabel("t (s)")
+            ax.legend(loc="best", fontsize=8)
+            _grid(ax)
+        axes[2 * i].set_title(f"{new.log}: closed-loop replay (illustration)", fontsize=9)
     return png(fig)
 
 

@@ -29,7 +29,7 @@ from calib.report import plots
 from calib.report.inputs import TABLE3, Inputs, Record, read_history, verdict
 from calib.report.model import TITLES, Figure, Section, Table, absent, fmt
 
-MAX_PREDICTION_LOGS = 3
+MAX_REPLAY_LOGS = 3
 
 
 # ---------------------------------------------------------------------- eq (7) fit
@@ -96,7 +96,7 @@ def equation_fit(
 
 
 def model_fit_section(inp: Inputs, fit: EquationFit | str | None) -> Section:
-    from calib.validation.prediction import prediction_traces
+    from calib.validation.replay import replay_traces
 
     if fit is None:
         return absent("model-fit", "No motion log given (--logs): measured vs model not drawn.")
@@ -123,58 +123,36 @@ def model_fit_section(inp: Inputs, fit: EquationFit | str | None) -> Section:
             "old_fit_percent": fit.old_fit,
             "samples": int(fit.rhs.size),
         }
-    traces, rows = [], []
-    for run in inp.runs[:MAX_PREDICTION_LOGS]:
-        tr = prediction_traces(run, inp.new.plant, inp.new)
-        name = run.source.name if run.source is not None else "log"
-        if tr is None:
-            rows.append(
-                {
-                    "log": name,
-                    "fit_percent": None,
-                    "old_fit_percent": None,
-                    "why": "no moment of rest in the held-out part",
-                }
-            )
+    rows = []
+    for run in inp.runs[:MAX_REPLAY_LOGS]:
+        new = replay_traces(run, inp.new)
+        if new is None:
             continue
-        tr["log"] = f"{name}: held-out window from {tr['start_s']:.1f} s"
-        tr["fit_percent"] = fit_percent(tr["theta"], tr["theta_hat"])
-        tr["theta_hat_old"] = tr["old_fit_percent"] = None
-        if inp.previous is not None:
-            to = prediction_traces(run, inp.previous.plant, inp.previous)
-            if to is not None and to["theta_hat"].size == tr["theta_hat"].size:
-                tr["theta_hat_old"] = to["theta_hat"]
-                tr["old_fit_percent"] = fit_percent(tr["theta"], to["theta_hat"])
-        traces.append(tr)
-        rows.append(
-            {
-                "log": name,
-                "start_s": tr["start_s"],
-                "duration_s": tr["duration_s"],
-                "fit_percent": tr["fit_percent"],
-                "old_fit_percent": tr["old_fit_percent"],
-            }
-        )
-    s.numbers["position"] = rows
-    if traces:
+        old = replay_traces(run, inp.previous) if inp.previous is not None else None
+        rows.append((new, old))
+    if rows:
         cap = (
-            "Position: the plant of the new file (dashed: the previous one) driven open loop "
-            "by the logged torques from a moment of rest in the last 30 % of each log, "
-            "against the logged θ. "
+            "Closed-loop replay (an illustration, not part of the verdict): each file's plant "
+            "under this project's model of the controller, driven by the logged user torque, "
+            "against the log (first segment, up to 30 s). A rig's controller differs from the "
+            "model in its details, so the difference tests the controller model as much as "
+            "the plant (docs/validation.md). "
             + "; ".join(
-                f"{r['log']}: fit {fmt(r['fit_percent'], 3)} % "
-                f"(previous {fmt(r['old_fit_percent'], 3)} %)"
-                for r in rows
-                if r.get("fit_percent") is not None
+                f"{n.log}: rms θ {n.theta_rms:.2e} rad, leader torque {n.tau_rms:.3f} N m"
+                + (f" (previous file {o.theta_rms:.2e} rad, {o.tau_rms:.3f} N m)" if o else "")
+                for n, o in rows
             )
         )
-        s.figures.append(Figure("position-prediction", cap, plots.position_prediction(traces)))
+        s.figures.append(Figure("replay", cap, plots.replay(rows)))
+        s.numbers["replay"] = [
+            {"log": n.log, "theta_rms_rad": n.theta_rms, "tau_rms_Nm": n.tau_rms,
+             **({"old_theta_rms_rad": o.theta_rms, "old_tau_rms_Nm": o.tau_rms} if o else {})}
+            for n, o in rows
+        ]  # fmt: skip
     else:
-        s.text.append(
-            "Position: no moment of rest in the held-out part of any log, no prediction drawn."
-        )
-    if len(inp.runs) > MAX_PREDICTION_LOGS:
-        s.text.append(f"Position prediction drawn for the first {MAX_PREDICTION_LOGS} logs.")
+        s.text.append("Replay: no log with a user's torque and both worms, nothing replayed.")
+    if len(inp.runs) > MAX_REPLAY_LOGS:
+        s.text.append(f"Replay drawn for the first {MAX_REPLAY_LOGS} logs.")
     if not s.figures:  # neither torque nor position could be drawn
         return absent("model-fit", " ".join(s.text))
     return s
