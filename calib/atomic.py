@@ -57,23 +57,31 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
         tmp.write_text(text, encoding="utf-8")
 
 
-def numbered_copy(path: str | os.PathLike[str], data: bytes | None = None) -> Path | None:
+def next_numbered(path: str | os.PathLike[str]) -> Path:
+    """``<stem>.<n><ext>`` beside ``path`` with the next free number ``n``."""
+    src = Path(path)
+    ext = _suffix(src.name) or src.suffix
+    stem = src.name[: len(src.name) - len(ext)] if ext else src.name
+    n = 1
+    while (dst := src.with_name(f"{stem}.{n}{ext}")).exists():
+        n += 1
+    return dst
+
+
+def numbered_copy(path: str | os.PathLike[str], data: bytes | None = None,
+                  dst: Path | None = None) -> Path | None:  # fmt: skip
     """Write ``data`` (default: the file's bytes) to ``<stem>.<n><ext>`` beside ``path``.
 
-    ``n`` is the next free number; the copy is written atomically. Used to keep
-    the previous parameter file when it is replaced (docs/data.md). Returns the copy,
-    or None if there is nothing to copy.
+    ``n`` is the next free number (or ``dst``, chosen before by :func:`next_numbered`);
+    the copy is written atomically. Used to keep the previous parameter file when it
+    is replaced (docs/data.md). Returns the copy, or None if there is nothing to copy.
     """
     src = Path(path)
     if data is None:
         if not src.exists():
             return None
         data = src.read_bytes()
-    ext = _suffix(src.name) or src.suffix
-    stem = src.name[: len(src.name) - len(ext)] if ext else src.name
-    n = 1
-    while (dst := src.with_name(f"{stem}.{n}{ext}")).exists():
-        n += 1
+    dst = dst if dst is not None else next_numbered(src)
     with atomic_output(dst) as tmp:
         tmp.write_bytes(data)
     return dst

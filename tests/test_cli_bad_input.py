@@ -116,3 +116,13 @@ def test_bad_log_next_to_good_ones_is_skipped_with_exit_3(tmp_path):
     assert res.exit_code == 3
     assert f"skipped: {bad}: theta: NaN" in res.stderr
     assert '"samples": 600' in res.stdout
+
+
+def test_version_flag():
+    from typer.testing import CliRunner
+
+    from calib import __version__
+    from calib.cli.main import app
+
+    res = CliRunner().invoke(app, ["--version"])
+    assert res.exit_code == 0 and res.stdout.strip() == f"calib {__version__}"

@@ -10,10 +10,9 @@ C_alpha/C_beta within 10 % or not identified; mu_s, mu_d and epsilon identified
 in every seed of a steady cell; the EKF's mu_d identified, rms z <= 1.5 and
 covered.
 
-Least squares is being rewritten (Stribeck from steady slow sliding, consider
-covariance): the cells and parameters that today's estimator fails are marked
-``xfail`` one by one in ``LS_FAILING_TODAY``, with the reason; remove the marks
-as they pass. The benchmark's table (benchmarks/RESULTS.md, "Mismatch matrix")
+The cells and parameters least squares still fails are marked ``xfail`` (strict)
+one by one in ``LS_FAILING_TODAY``, with the reason: a fix must remove its mark.
+The benchmark's table (benchmarks/RESULTS.md, "Mismatch matrix")
 has the 20-seed numbers.
 """
 
@@ -37,30 +36,39 @@ MIN_SLOW_SHARE = 0.2
 #: a steady one never stalls there
 MIN_STOPS_PER_S = 2.0
 
-_STRIBECK = "today's LS refuses the Stribeck curve on closed-loop logs (deliverable 1)"
-_FROZEN = "biased by the stale frozen Stribeck/link values, std without them (deliverable 3)"
-_STICK = "stick-slip biases the equation error, plus the stale frozen values (deliverables 1-3)"
+_MU_S = (
+    "mu_s from steady sliding is an extrapolation to rest: +2 to +7 % at 5 % std "
+    "(within 3 std, not within the issue's 3 %)"
+)
+_EXCESS = (
+    "a Stribeck excess 15 % below the prior's ratio, or a narrower curve (epsilon x0.5), "
+    "leaves too little of it above 0.001 rad/s: mu_s or epsilon off by more than 3 %/15 %"
+)
+_J = "the worm inertias' reported std too small in this cell (rms z > 1.5 at these seeds)"
+_MU_D = "mu_d beyond 0.5 % or rms z > 1.5 where slow sliding stalls on some seeds"
 
-
-def _marks(names: tuple[str, ...], why: str, cells: tuple[str, ...]) -> dict:
-    return {(c, n): why for c in cells for n in names}
-
-
-_STEADY = tuple(c.name for c in MATRIX if c.steady)
-_STALLING = tuple(c.name for c in MATRIX if not c.steady)  # stick-slip on some seeds or all
-_DAMPED = ("mu_d_alpha", "mu_d_beta", "C_alpha", "C_beta")
-#: (cell, parameter) -> why today's least squares misses the criteria there: the
-#: pairs that failed at the 20-seed baseline (benchmarks/RESULTS.md, "Mismatch
-#: matrix", 2026-12-16) or at this file's seeds
+#: (cell, parameter) -> why least squares misses the issue's criteria there, at this
+#: file's seeds (strict: a fix must remove its mark); the 20-seed figures are in
+#: benchmarks/RESULTS.md, "Mismatch matrix"
 LS_FAILING_TODAY: dict[tuple[str, str], str] = {
-    **_marks(("mu_s_alpha", "mu_s_beta", "epsilon"), _STRIBECK, _STEADY),
-    **_marks(_DAMPED, _FROZEN, _STEADY),
-    **_marks(_DAMPED, _STICK, _STALLING),
-    **_marks(("J_alpha",), _FROZEN,
-             tuple(c for c in _STEADY if c not in ("current loop 0 ms", "C_theta, J_theta x0.7"))),
-    **_marks(("J_beta",), _FROZEN, tuple(c for c in _STEADY if c != "C_theta, J_theta x0.7")),
-    **_marks(("J_alpha",), _STICK, ("stick-slip (20 000-count link encoder)",)),
-}  # fmt: skip
+    ("velocity from the worm encoders", "mu_s_alpha"): _MU_S,
+    ("velocity from the worm encoders", "mu_s_beta"): _MU_S,
+    ("velocity from the worm encoders", "mu_d_alpha"): _MU_D,
+    ("current loop 3 ms", "mu_s_alpha"): _MU_S,
+    ("current loop 3 ms", "mu_d_alpha"): _MU_D,
+    ("mu_s/mu_d x0.85", "mu_s_alpha"): _EXCESS,
+    ("mu_s/mu_d x0.85", "mu_s_beta"): _EXCESS,
+    ("mu_s/mu_d x0.85", "epsilon"): _EXCESS,
+    ("epsilon x0.5", "mu_s_alpha"): _EXCESS,
+    ("epsilon x0.5", "mu_s_beta"): _EXCESS,
+    ("mu_s/mu_d x0.85", "J_alpha"): _J,
+    ("current loop 0 ms", "J_alpha"): _J,
+    ("current loop 0 ms", "J_beta"): _J,
+    ("torque skew +0.25 sample", "J_alpha"): _J,
+    ("torque skew +0.25 sample", "J_beta"): _J,
+    ("C_theta, J_theta x1.3", "J_alpha"): _J,
+    ("C_theta, J_theta x1.3", "J_beta"): _J,
+}
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +87,7 @@ def _cases(params: tuple[str, ...], failing: dict[tuple[str, str], str]) -> list
     for case in MATRIX:
         for n in params:
             why = failing.get((case.name, n))
-            marks = [pytest.mark.xfail(reason=why, strict=False)] if why else []
+            marks = [pytest.mark.xfail(reason=why, strict=True)] if why else []
             out.append(pytest.param(case, n, marks=marks, id=f"{case.name}-{n}"))
     return out
 

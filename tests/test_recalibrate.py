@@ -128,6 +128,10 @@ def test_five_days_of_drift_update_the_file_only_past_the_threshold(five_days):
     for path, text in written.items():
         assert ros2_problems(text) == [], path
     assert type_conflicts(written) == []
+    # the updated file points at its numbered copy (the file it replaced), not at itself
+    prev = Path(load_params(s.params).calibration["previous_params"])
+    assert prev != s.params and prev.parent == s.params.parent and prev.exists()
+    assert load_params(prev).plant == s.days[-1].file_before
     print(f"\n{'day':>3} {'truth':>8} {'estimate':>9} {'std':>9} {'z':>7} {'file after':>10} "
           f"{'mu_s file':>9} {'mu_s true':>9}  decision")  # fmt: skip
     for d, day in enumerate(s.days):

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import typer
 
+from calib import __version__
 from calib.cli.calibrate import calibrate_command, validate_command
 from calib.cli.compare import compare_command
 from calib.cli.estimate import estimate_command
@@ -27,7 +30,18 @@ app.command("report")(report_command)
 app.add_typer(measure_app, name="measure")
 
 
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"calib {__version__}")
+        raise typer.Exit(0)
+
+
 @app.callback()
-def _root() -> None:
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option("--version", callback=_version, is_eager=True, help="print the version"),
+    ] = False,
+) -> None:
     """dualworm-calib: recalibration of a dual-worm joint's controller parameters."""
     one_line_warnings()

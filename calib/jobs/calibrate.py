@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from calib import __version__
-from calib.atomic import atomic_output, numbered_copy
+from calib.atomic import atomic_output, next_numbered, numbered_copy
 from calib.estimators.api import estimate
 from calib.estimators.parameters import prior_std
 from calib.io._files import log_sha256
@@ -284,12 +284,18 @@ def write_proposal(result: CalibrationResult, out: str | Path, force: bool = Fal
         result.message = f"validation failed, {out} not written: {v.violations[0]}"
         return result
     previous = out.read_bytes() if keep_previous and out.exists() else None
+    candidate = result.candidate
+    copy = next_numbered(out) if previous is not None else None
+    if copy is not None and Path(str(candidate.calibration.get("previous_params", ""))) == out:
+        # the file replaces itself (the scheduled job): point at where the old one goes
+        cal = {**candidate.calibration, "previous_params": str(copy)}
+        candidate = result.candidate = dataclasses.replace(candidate, calibration=cal)
     with atomic_output(out) as tmp:
-        tmp.write_text(dump_params(result.candidate), encoding="utf-8")
+        tmp.write_text(dump_params(candidate), encoding="utf-8")
         # a file that the controller (or the next run) cannot read back never lands
         load_params(tmp, node=None)
     if previous is not None:  # only once the new file is in place
-        result.previous_copy = numbered_copy(out, previous)
+        result.previous_copy = numbered_copy(out, previous, copy)
     result.out = out
     result.status = "written" if v.passed else "forced"
     result.message = f"wrote {out}" + ("" if v.passed else " (validation FAILED, --force)")

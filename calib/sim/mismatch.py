@@ -221,7 +221,8 @@ MATRIX: tuple[Mismatch, ...] = (
     # stalls on some seeds (seed 0: 5.8 stops/s on slow plateaus, seed 1: none)
     Mismatch("velocity from the worm encoders", velocity_source="worm", steady=None),
     Mismatch("current loop 0 ms", t_current=0.0),
-    Mismatch("current loop 3 ms", t_current=3.0e-3),
+    # stalls on some seeds (seed 0: 0.6 stops/s on slow plateaus)
+    Mismatch("current loop 3 ms", t_current=3.0e-3, steady=None),
     Mismatch("torque skew +0.25 sample", timing_skew=0.25),
     Mismatch("torque skew -0.25 sample", timing_skew=-0.25),
     Mismatch("mu_s/mu_d x0.85", mu_ratio=0.85),
