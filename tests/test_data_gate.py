@@ -215,7 +215,9 @@ def test_mu_s_is_gated_where_slow_sliding_is_steady(table1):
         bad = evaluate(p, [held])[0]
         assert not bad.passed
         assert any(r.band == "stribeck" for r in bad.failed)
-    stick = operation_log(Mismatch(name="stick-slip", position_source="link"), table1, 1, 60.0)
+    stick_case = Mismatch(name="stick-slip", velocity_source="worm", position_source="link",
+                          link_counts=20000)  # fmt: skip
+    stick = operation_log(stick_case, table1, 1, 60.0)
     lf = evaluate(truth, [split_holdout(stick.run)[1]])[0]
     assert lf.stick_slip_samples > 0
     assert lf.passed

@@ -311,7 +311,12 @@ def test_pooled_logs_stay_within_3_std(position_source):
     from tests.conftest import DATASETS
 
     table1 = load_params(DATASETS / "params" / "paper-table1.yaml")
-    case = Mismatch(position_source=position_source)
+    # the paper's 20 000-count link encoder in the position loop stick-slips (MATRIX)
+    case = (
+        Mismatch()
+        if position_source == "worm"
+        else Mismatch(velocity_source="worm", position_source="link", link_counts=20000)
+    )
     runs = [operation_log(case, table1, seed).run for seed in (4, 5, 6)]
     truth = case.truth(table1.plant)
     out = estimate(runs, table1.plant)

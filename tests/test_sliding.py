@@ -1,7 +1,7 @@
 """Stick-slip per window from the encoders (calib/estimators/sliding.py).
 
 Checked against the simulator's true speed: a window whose true speed never stalls
-and varies by less than 15 % is steady, one where it stalls is stick-slip.
+and varies by less than 10 % (rms) is steady, one where it stalls is stick-slip.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ def _windows(case: Mismatch, seed: int):
     mean = vw.mean(axis=1)
     slow = (mean > 0.001) & (mean < 0.006)
     stalled = (vw < 1e-6).any(axis=1)
-    steady = ~stalled & (vw.std(axis=1) < 0.15 * np.maximum(mean, 1e-12))
+    steady = ~stalled & (vw.std(axis=1) < 0.10 * np.maximum(mean, 1e-12))
     return chk.resid_rms[:n], slow & steady, slow & stalled
 
 
@@ -41,6 +41,7 @@ def test_steady_windows_pass_and_stalls_are_caught(seed):
 
 def test_a_stick_slip_controller_is_caught():
     """Link encoder in the position loop: slow sliding chatters (docs/model.md)."""
-    rms, steady, stalled = _windows(Mismatch("stick-slip", position_source="link"), 1)
+    case = Mismatch("stick-slip", velocity_source="worm", position_source="link", link_counts=20000)
+    rms, steady, stalled = _windows(case, 1)
     assert stalled.sum() > 5 * max(steady.sum(), 1)
     assert np.mean(rms[stalled] > RESID_MAX) >= 0.9
