@@ -401,3 +401,10 @@ def test_numbers_are_floats_in_the_ranges():
     """The ranges table uses numbers the parser reads as such (guards _bound)."""
     for key, (_, spec) in _parameter_rows().items():
         assert re.fullmatch(r"(>=?|<=?) -?[0-9.]+|[\[(][^,]+, [^\])]+[\])]", spec), key
+
+
+def test_no_merge_conflict_markers_in_the_repo():
+    """A merge left half-done shows as <<<<<<< / >>>>>>> lines; none may be committed."""
+    out = subprocess.run(["git", "grep", "-nE", "^(<<<<<<<|>>>>>>>) "], cwd=ROOT,
+                         capture_output=True, text=True, check=False)  # fmt: skip
+    assert out.stdout == ""
