@@ -14,6 +14,7 @@ from calib.cli.logopts import TimeOpt, mapping_for
 from calib.cli.progress import progress_bar
 from calib.cli.simulate import DEFAULT_PARAMS
 from calib.estimators.api import ESTIMATORS
+from calib.estimators.parameters import prior_std
 from calib.io.errors import LogError
 from calib.io.load import load_runs
 from calib.jobs.calibrate import CalibrationInputError, CalibrationResult, calibrate
@@ -186,11 +187,15 @@ def validate_command(
     if draws < 1:
         typer.echo("error: --draws must be >= 1", err=True)
         raise typer.Exit(EXIT_BAD_INPUT)
-    # without a truth file, the plant is drawn from the file's own calibration.std
+    # without a truth file, the plant is drawn from the file's own calibration.std, and
+    # what it has no std for (never identified) from its prior std (20 %, 50 % epsilon)
     cov, names = (None, []) if plant is not None else _diag_cov(pf, list(pf.plant.as_dict()))
+    frozen = ({} if plant is not None else
+              {n: sd for n, sd in prior_std(pf).items() if n not in names})  # fmt: skip
     with progress_bar(quiet) as bar:
         v = validate(pf, truth, cov, names, loaded.runs, cur, draws, seed,
-                     progress=(lambda d, t: bar("validating", d, t)) if bar else None)  # fmt: skip
+                     progress=(lambda d, t: bar("validating", d, t)) if bar else None,
+                     frozen_std=frozen)  # fmt: skip
     # the data gate: logs given to validate were not fitted with this file
     runs = loaded.runs
     if runs:
