@@ -388,3 +388,17 @@ def test_table1_ships_inside_the_package() -> None:
 
     assert "datasets" not in DEFAULT_PARAMS.parts
     assert DEFAULT_PARAMS.read_bytes() == SHIPPED.read_bytes()
+
+
+def test_calibrate_node_picks_one_of_several_nodes(tmp_path: Path) -> None:
+    """``--node``: a file holding several nodes is read by the one named (issue 15)."""
+    from calib.jobs.calibrate import CalibrationInputError, load_current
+
+    body = shipped_doc()[DEFAULT_NODE]
+    path = write_doc(tmp_path / "two.yaml", {"/robot1/dual_worm_joint": body, "other": body})
+    with pytest.raises(CalibrationInputError, match="expected one node"):
+        load_current(path, None)
+    current, _ = load_current(path, None, node="dual_worm_joint")
+    assert current.node == "/robot1/dual_worm_joint"
+    with pytest.raises(CalibrationInputError, match="unknown node name"):
+        load_current(path, None, node="joint_9")

@@ -101,6 +101,9 @@ def calibrate_command(
     force: Annotated[bool, typer.Option(help="write even if validation fails")] = False,
     seed: Annotated[int, typer.Option(help="seed of draws and sensor noise")] = 0,
     quiet: Annotated[bool, typer.Option("--quiet", help="no progress bars")] = False,
+    node: Annotated[
+        str | None, typer.Option(help="node of --params to read and write (default: its only one)")
+    ] = None,
     time: TimeOpt = None,
 ) -> None:
     """Estimate, validate in closed loop, and write an updated parameter file."""
@@ -114,7 +117,7 @@ def calibrate_command(
     try:
         with progress_bar(quiet) as bar:
             r = calibrate(logs, out, params, map, estimator, backlash, static, draws, seed,
-                          force, bar)  # fmt: skip
+                          force, bar, node=node)  # fmt: skip
     except CalibrationInputError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(EXIT_BAD_INPUT) from None

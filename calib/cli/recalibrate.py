@@ -38,6 +38,9 @@ def recalibrate_command(
     as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
     seed: Annotated[int, typer.Option(help="seed of draws and sensor noise")] = 0,
     quiet: Annotated[bool, typer.Option("--quiet", help="no progress bars")] = False,
+    node: Annotated[
+        str | None, typer.Option(help="node of --params to recalibrate (default: its only one)")
+    ] = None,
     time: TimeOpt = None,
 ) -> None:
     """Recalibrate from the new logs in a folder; update the file if needed and valid.
@@ -50,7 +53,7 @@ def recalibrate_command(
     map = mapping_for(map, time, EXIT_BAD_CONFIG)  # type: ignore[assignment]
     with progress_bar(quiet) as bar:
         r = recalibrate(logs, params, db, map, min_change, tracking_threshold, estimator,
-                        draws, seed, bar)  # fmt: skip
+                        draws, seed, bar, node=node)  # fmt: skip
     if report is not None and r.calibration is not None and r.calibration.validation:
         from calib.cli.calibrate import _write_report
 

@@ -302,13 +302,16 @@ def write_proposal(result: CalibrationResult, out: str | Path, force: bool = Fal
     return result
 
 
-def load_current(params: str | Path, mapping: str | Path | Mapping | None
-                 ) -> tuple[ParameterFile, Mapping]:  # fmt: skip
-    """The current parameter file and the mapping, or CalibrationInputError."""
+def load_current(params: str | Path, mapping: str | Path | Mapping | None,
+                 node: str | None = None) -> tuple[ParameterFile, Mapping]:  # fmt: skip
+    """The current parameter file (its ``node``, else its single node) and the mapping.
+
+    Raises CalibrationInputError.
+    """
     from calib.model.params import ParameterFileError
 
     try:
-        current = load_params(params, node=None)
+        current = load_params(params, node=node)
     except ParameterFileError as exc:
         raise CalibrationInputError(str(exc)) from None
     try:
@@ -323,8 +326,13 @@ def calibrate(logs: Sequence[str | Path], out: str | Path,
               estimator: str = "ls", backlash_log: str | Path | None = None,
               static_log: str | Path | None = None, draws: int = 20, seed: int = 0,
               force: bool = False, progress: Progress | None = None,
-              now: datetime | None = None) -> CalibrationResult:  # fmt: skip
+              now: datetime | None = None,
+              node: str | None = None) -> CalibrationResult:  # fmt: skip
     """Calibrate from ``logs`` starting at the parameter file ``params``; write ``out``.
+
+    ``node``: the node of ``params`` to read (by name, in any namespace; needed when
+    the file holds several) and the key ``out`` is written under; default: the
+    file's single node.
 
     Raises:
         CalibrationInputError: a bad log, parameter file or test log (nothing is
@@ -335,7 +343,7 @@ def calibrate(logs: Sequence[str | Path], out: str | Path,
         if progress is not None:
             progress(name, done, total)
 
-    current, mp = load_current(params, mapping)
+    current, mp = load_current(params, mapping, node)
     step("reading logs")
     paths = [Path(p) for p in logs]
     loaded = load_runs(paths, mp)

@@ -124,8 +124,12 @@ def recalibrate(logs_dir: str | Path, params: str | Path, db: str | Path,
                 mapping: str | Path | Mapping | None = None, min_change: float = 3.0,
                 tracking_threshold: float = PAPER_ERROR, estimator: str = "ls",
                 draws: int = 20, seed: int = 0, progress: Progress | None = None,
-                now: Callable[[], datetime] | None = None) -> RecalibrationResult:  # fmt: skip
-    """Run one recalibration job (module docstring). Never raises on a bad log."""
+                now: Callable[[], datetime] | None = None,
+                node: str | None = None) -> RecalibrationResult:  # fmt: skip
+    """Run one recalibration job (module docstring). Never raises on a bad log.
+
+    ``node``: the node of ``params`` to recalibrate (see ``calibrate``).
+    """
     from calib.jobs.lock import LockedError
 
     params = Path(params)
@@ -138,7 +142,7 @@ def recalibrate(logs_dir: str | Path, params: str | Path, db: str | Path,
     try:
         with job_lock(params):
             return _job(logs_dir, params, Path(db), mapping, min_change, tracking_threshold,
-                        estimator, draws, seed, progress, clock)  # fmt: skip
+                        estimator, draws, seed, progress, clock, node)  # fmt: skip
     except LockedError as exc:
         return RecalibrationResult(EXIT_LOCKED, "locked", str(exc))
     except CalibrationInputError as exc:
@@ -150,11 +154,11 @@ def _stamp(t: datetime) -> str:
 
 
 def _job(logs_dir, params, db, mapping, min_change, tracking_threshold, estimator, draws,
-         seed, progress, clock) -> RecalibrationResult:  # fmt: skip
+         seed, progress, clock, node=None) -> RecalibrationResult:  # fmt: skip
     from calib.jobs.history import HistoryError
 
     started = _stamp(clock())
-    current, mp = load_current(params, mapping)
+    current, mp = load_current(params, mapping, node)
     params_text = params.read_text(encoding="utf-8")
     params_sha = hashlib.sha256(params_text.encode()).hexdigest()
     try:
