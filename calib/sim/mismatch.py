@@ -26,19 +26,13 @@ from numpy.typing import NDArray
 from calib.io.run import Run
 from calib.model.params import ParameterFile, PlantParams
 from calib.sim.config import SimConfig
+from calib.sim.examples import WORN
 from calib.sim.profiles import Profile
 from calib.sim.simulate import SimResult, simulate
 
-#: a worn joint relative to Table 1 (as ``calib.sim.examples.WORN``, friction and
+#: a worn joint relative to Table 1 (``calib.sim.examples.WORN``, friction and
 #: damping only; the mesh stays rigid so that the cases isolate one effect each)
-WORN_FRICTION = {
-    "mu_s_alpha": 0.15,
-    "mu_d_alpha": 0.125,
-    "mu_s_beta": 0.176,
-    "mu_d_beta": 0.154,
-    "C_alpha": 0.0013,
-    "C_beta": 0.0012,
-}
+WORN_FRICTION = {k: v for k, v in WORN.items() if k.startswith(("mu_", "C_"))}
 
 
 @dataclass(frozen=True)
