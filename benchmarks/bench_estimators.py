@@ -92,7 +92,7 @@ NOISE_SEED0 = 100
 BREAKAWAY_SEED0 = 1000  # the breakaway-test runs of each seed (noise seeds 10 s + 1000 ...)
 
 #: the estimator's optional extra fits (each present in the version under test)
-EXTRA_FITS = ("quantization_check", "timing_check", "stribeck_check", "cross_validate")
+EXTRA_FITS = ("quantization_check", "timing_check", "cross_validate")
 _FIELDS = {f.name for f in dataclasses.fields(LeastSquaresEstimator)}
 
 
@@ -174,7 +174,7 @@ def _profile_ls(run) -> tuple[str, str, dict[str, float]]:
         "eq (7) residual evaluations (mostly the finite-difference Jacobian)": cum(
             "equation.py", "terms"
         ),
-        "the Stribeck check's refit": cum("least_squares.py", "_stribeck_unstable"),
+        "the consider covariance (frozen parameters)": cum("least_squares.py", "_consider"),
         "the quantization check's refit": cum("least_squares.py", "_quantization_bias"),
         "the timing check's refit": cum("least_squares.py", "_timing_bias"),
         "the cross-validation fit": cum("least_squares.py", "_cross_validate"),

@@ -525,7 +525,6 @@ class OutputErrorEstimator:
                     quantization_check=False,
                     timing_check=False,
                     cross_validate=False,
-                    stribeck_check=False,
                     method_bias=False,
                 ).fit(runs, prior)
                 quick = True

@@ -232,10 +232,14 @@ def not_worse(new: Sequence[RunCheck], old: Sequence[RunCheck] | None) -> bool:
     file in use already fails on that plant, refusing the update removes no risk:
     the candidate's violations there are reported (``shared_violations``) and not
     counted, provided it violates no criterion the current file does not and its
-    worst tracking error is no larger. Draw 0, the estimate itself, is always
-    judged on its own (docs/validation.md, "Safety draws").
+    worst tracking error is no larger, to one link-encoder count (a smaller
+    difference is the encoder's quantization, not the file's). Draw 0, the estimate
+    itself, is always judged on its own (docs/validation.md, "Safety draws").
     """
     if not old or all(c.passed for c in new):
         return False
     worst = max(c.max_tracking_error_rad for c in new)
-    return _kinds(new) <= _kinds(old) and worst <= max(c.max_tracking_error_rad for c in old)
+    count = SimConfig().res_link
+    return (
+        _kinds(new) <= _kinds(old) and worst <= max(c.max_tracking_error_rad for c in old) + count
+    )
