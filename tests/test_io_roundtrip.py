@@ -41,7 +41,8 @@ def make_run(channels: list[str] = DUAL, seed: int = 7, n: int = N) -> Run:
     rng = np.random.default_rng(seed)
     data = {"t": ns_grid_times(n)}
     for name in channels:
-        data[name] = rng.normal(scale=0.5, size=n) * 10.0 ** rng.integers(-6, 3, size=n)
+        # 12 decades of magnitude, within calib.io.limits' plausible ranges (a read refuses more)
+        data[name] = rng.normal(scale=0.5, size=n) * 10.0 ** rng.integers(-10, 2, size=n)
     metadata = dict(METADATA)
     if "tau_m_beta" not in channels:  # a dual-worm log without beta is bad input (issue 15)
         metadata["rig"] = "single-worm"

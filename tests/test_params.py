@@ -3,6 +3,7 @@ every ParameterFileError case of calib.model.params."""
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable
 from dataclasses import replace
@@ -395,7 +396,9 @@ def test_calibrate_node_picks_one_of_several_nodes(tmp_path: Path) -> None:
     from calib.jobs.calibrate import CalibrationInputError, load_current
 
     body = shipped_doc()[DEFAULT_NODE]
-    path = write_doc(tmp_path / "two.yaml", {"/robot1/dual_worm_joint": body, "other": body})
+    # two copies: one object twice would be dumped as an anchor and an alias (refused)
+    two = {"/robot1/dual_worm_joint": body, "other": copy.deepcopy(body)}
+    path = write_doc(tmp_path / "two.yaml", two)
     with pytest.raises(CalibrationInputError, match="expected one node"):
         load_current(path, None)
     current, _ = load_current(path, None, node="dual_worm_joint")

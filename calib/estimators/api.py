@@ -9,6 +9,7 @@ import numpy as np
 
 from calib.estimators.breakaway import BreakawayEstimator
 from calib.estimators.ekf import TRACKED, DriftEKF
+from calib.estimators.inputs import check_runs
 from calib.estimators.least_squares import LeastSquaresEstimator
 from calib.estimators.output_error import OutputErrorEstimator
 from calib.estimators.parameters import ESTIMATED
@@ -37,9 +38,13 @@ def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls",
     trajectories under ``diagnostics["ekf"]``; ``oe``: output error over short
     windows (``OutputErrorEstimator``), cross-checked against least squares. A
     parameter not identified keeps the prior value and ``reasons`` says why.
+
+    Raises:
+        LogError: a run without a motion channel, or too short (``inputs.check_runs``).
     """
     if estimator not in ESTIMATORS:
         raise ValueError(f"estimator must be one of {', '.join(ESTIMATORS)}, not {estimator!r}")
+    check_runs(runs)
     prior_std = prior_std or default_prior_std(ParameterFile(plant=prior))
     out: dict[str, Any] = {
         "params": {n: float(getattr(prior, n)) for n in ESTIMATED},

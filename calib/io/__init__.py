@@ -23,6 +23,7 @@ from calib.io._timing import TimingWarning
 from calib.io.checks import check_rig
 from calib.io.csv_log import read_csv, write_csv
 from calib.io.errors import LogError
+from calib.io.limits import check_plausible
 from calib.io.mapping import Mapping, load_mapping, with_time
 from calib.io.mcap_json import read_mcap_json, write_mcap_json
 from calib.io.mcap_ros2 import read_mcap_ros2, write_mcap_ros2
@@ -76,13 +77,16 @@ def read_run(path: Path | str, mapping: Mapping | str | Path | None = None) -> R
     Raises:
         LogError: missing file, unknown extension, or any problem the format's
             reader finds (one line: ``"<path>: <channel or 'file'>: <reason>"``),
-            including a ``rig: dual-worm`` log with one worm's channel missing.
+            including a ``rig: dual-worm`` log with one worm's channel missing,
+            fewer than 2 samples, a sample rate or a value outside the plausible
+            ranges of :mod:`calib.io.limits` (docs/data.md).
     """
     path = Path(path)
     if not isinstance(mapping, Mapping):
         mapping = load_mapping(mapping)
     run = _read(path, mapping)
     check_rig(path, run.data, run.metadata)
+    check_plausible(path, run.data)
     return run
 
 

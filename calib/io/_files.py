@@ -17,6 +17,9 @@ from typing import Any
 import yaml
 
 from calib.io.errors import LogError
+from calib.io.limits import MAX_LOG_BYTES
+from calib.safefile import MAX_YAML_BYTES, UnsafeFileError, check_regular, read_bounded
+from calib.strict_yaml import StrictYAMLError, strict_load
 
 _BLOCK = 1 << 20
 
@@ -28,11 +31,15 @@ BAG_METADATA = "metadata.yaml"
 
 
 def require_file(path: Path) -> None:
-    """Raise :class:`LogError` unless ``path`` is an existing regular file."""
-    if not path.exists():
-        raise LogError(path, "file", "no such file")
-    if not path.is_file():
-        raise LogError(path, "file", "not a regular file")
+    """Raise :class:`LogError` unless ``path`` is a regular file of at most ``MAX_LOG_BYTES``.
+
+    Symlinks are followed; a dangling link, a symlink loop, a FIFO or a device
+    is refused before anything opens it (:mod:`calib.safefile`).
+    """
+    try:
+        check_regular(path, MAX_LOG_BYTES)
+    except UnsafeFileError as exc:
+        raise LogError(path, "file", exc.reason) from None
 
 
 def sha256_file(path: Path) -> str:
@@ -58,16 +65,26 @@ def bag_info(folder: Path) -> dict[str, Any]:
         LogError: no ``metadata.yaml``, or one that cannot be read or parsed.
     """
     meta = folder / BAG_METADATA
-    if not meta.is_file():
+    if not os.path.lexists(meta):
         raise LogError(folder, "file", "a folder must be a rosbag2 bag (no metadata.yaml)")
     try:
-        doc = yaml.safe_load(meta.read_text(encoding="utf-8")) or {}
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        doc = strict_load(read_bounded(meta, MAX_YAML_BYTES).decode("utf-8")) or {}
+    except UnsafeFileError as exc:
+        raise LogError(meta, "file", exc.reason) from None
+    except StrictYAMLError as exc:
+        raise LogError(meta, "file", f"unreadable rosbag2 metadata ({exc})") from None
+    except (UnicodeDecodeError, yaml.YAMLError) as exc:
         raise LogError(
             meta, "file", f"unreadable rosbag2 metadata ({type(exc).__name__})"
         ) from None
-    info = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None
-    return info if isinstance(info, dict) else {}
+    if not isinstance(doc, dict):
+        raise LogError(meta, "file", f"rosbag2 metadata is a {type(doc).__name__}, not a mapping")
+    info = doc.get("rosbag2_bagfile_information")
+    if info is None:
+        return {}
+    if not isinstance(info, dict):
+        raise LogError(meta, "rosbag2_bagfile_information", "not a mapping")
+    return info
 
 
 def bag_files(folder: Path) -> list[Path]:
@@ -82,14 +99,20 @@ def bag_files(folder: Path) -> list[Path]:
     """
     info = bag_info(folder)
     names = info.get("relative_file_paths") or []
-    files = [folder / str(n) for n in names] or sorted(
+    meta = folder / BAG_METADATA
+    if not isinstance(names, list) or not all(isinstance(n, str) and n for n in names):
+        raise LogError(meta, "relative_file_paths", "not a list of file names")
+    files = [folder / n for n in names] or sorted(
         p for p in folder.iterdir() if p.is_file() and p.name.lower().endswith(BAG_SUFFIXES)
     )
     if not files:
         raise LogError(folder, "file", "rosbag2 folder without .mcap or .db3 files")
     for f in files:
-        if not f.is_file():
-            raise LogError(f, "file", f"listed in {folder / BAG_METADATA} but not there")
+        if not os.path.lexists(f):
+            raise LogError(f, "file", f"listed in {meta} but not there")
+        if not f.name.lower().endswith(BAG_SUFFIXES):
+            raise LogError(f, "file", f"listed in {meta}: not a .mcap or .db3 file")
+        require_file(f)
     return files
 
 

@@ -24,6 +24,7 @@ from mcap.writer import CompressionType
 from calib.io._files import require_file
 from calib.io.checks import check_finite, check_increasing
 from calib.io.errors import LogError
+from calib.io.limits import MAX_ROWS, too_many_rows
 from calib.io.mapping import IDENTITY, Mapping
 
 #: Name of the MCAP metadata record that holds ``Run.metadata``.
@@ -147,6 +148,21 @@ def detect_layout(path: Path) -> Layout:
         "file",
         f"unknown MCAP schema: need json/jsonschema or cdr/ros2msg channels, found {found}",
     )
+
+
+def time_overflow(path: Path, topic: str, ns: int) -> LogError:
+    """The error for a log time the int64 time base cannot hold (MCAP allows uint64)."""
+    return LogError(
+        path, "t", f"log time {ns} ns on {topic} is above 2^63 - 1 ns (year 2262): "
+        "not a plausible time",
+    )  # fmt: skip
+
+
+def check_samples(path: Path, series: dict[str, Series]) -> None:
+    """:class:`LogError` if a channel holds more than ``MAX_ROWS`` samples (after each batch)."""
+    for name, s in series.items():
+        if len(s.ns) > MAX_ROWS:
+            raise too_many_rows(path, name, len(s.ns))
 
 
 class Series:

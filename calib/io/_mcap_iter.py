@@ -352,6 +352,17 @@ def _chunk_items(
     return items, count
 
 
+def _schemas_complete(summary: Summary) -> bool:
+    """True if the summary holds the schema of every channel it lists.
+
+    A writer may repeat the channels in the summary but not the schemas (the mcap
+    library's ``Writer(repeat_schemas=False)``): the file is valid, and the schemas
+    are in the data section, so it is read front to back like a file without one.
+    """
+    return all(ch.schema_id == 0 or ch.schema_id in summary.schemas
+               for ch in summary.channels.values())  # fmt: skip
+
+
 def _in_time_order(indexes: list[ChunkIndex]) -> bool:
     """True if, in file order, each chunk starts no earlier than the previous one ends."""
     for prev, nxt in itertools.pairwise(indexes):
@@ -380,7 +391,7 @@ def iter_messages(path: Path, f: BinaryIO, topics: list[str] | None = None) -> I
     """
     path = Path(path)
     found = _summary(path, f)
-    if found is None or not found[1].chunk_indexes:
+    if found is None or not found[1].chunk_indexes or not _schemas_complete(found[1]):
         yield from _stream(path, f, _Channels(path, topics))
         return
     reader, summary = found
@@ -552,7 +563,7 @@ def read_channels_tolerant(path: Path, f: BinaryIO) -> list[tuple[Schema | None,
     """
     path = Path(path)
     found = _summary(path, f)
-    if found is not None and found[1].channels:
+    if found is not None and found[1].channels and _schemas_complete(found[1]):
         summary = found[1]
         return [(summary.schemas.get(ch.schema_id), ch) for ch in summary.channels.values()]
     channels = _Channels(path, [])  # no topic wanted: no message is built

@@ -25,7 +25,7 @@ import gzip
 import io
 import zlib
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 import pandas as pd
@@ -34,6 +34,7 @@ from calib.io._files import require_file, sha256_file
 from calib.io._mcap_common import rate_hz
 from calib.io.checks import canonical_order, check_data
 from calib.io.errors import LogError
+from calib.io.limits import MAX_LINE, MAX_ROWS, too_many_rows
 from calib.io.mapping import IDENTITY, Mapping
 from calib.io.run import CHANNEL_UNITS, Run
 
@@ -50,6 +51,12 @@ def _pandas_version() -> tuple[int, int]:
 _EXACT_FLOATS: dict[str, str] = (
     {"float_precision": "round_trip"} if _pandas_version() < (3, 1) else {}
 )
+
+
+#: Lines before the header (metadata, comments, blanks) read at most.
+_MAX_HEAD_LINES = 10_000
+#: Rows parsed per block (the row limit is checked after each).
+_BLOCK_ROWS = 1_000_000
 
 
 def is_gzip_path(path: Path) -> bool:
@@ -97,11 +104,61 @@ def write_csv(run: Run, path: Path) -> None:
             f.write(text)
 
 
+class _Guard(io.RawIOBase):
+    """A raw byte stream that refuses NUL bytes and endless lines as they are read.
+
+    A CSV is text: a NUL byte is a corrupt or binary file (``truncate -s 1G``
+    leaves a gigabyte of them after the last row), and a line longer than
+    :data:`~calib.io.limits.MAX_LINE` is not a row. Both are found in the first
+    block that holds them, before the parser buffers the line.
+    """
+
+    def __init__(self, raw: IO[bytes], path: Path) -> None:
+        super().__init__()
+        self._raw = raw
+        self._path = path
+        self._pos = 0  # bytes read so far
+        self._line = 0  # bytes since the last newline
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, b: Any) -> int:
+        n = self._raw.readinto(b)  # type: ignore[attr-defined]
+        if not n:
+            return 0
+        block = bytes(memoryview(b)[:n])
+        nul = block.find(b"\0")
+        if nul >= 0:
+            raise LogError(
+                self._path, "file", f"NUL byte at byte {self._pos + nul} of the text: not a CSV "
+                "file (binary data, or zeros after a crash or a truncate)",
+            )  # fmt: skip
+        last = block.rfind(b"\n")
+        first = block.find(b"\n")
+        longest = self._line + (first if first >= 0 else n)
+        self._line = n - last - 1 if last >= 0 else self._line + n
+        if max(longest, self._line) > MAX_LINE:
+            raise LogError(
+                self._path, "file", f"a line longer than {MAX_LINE} characters near byte "
+                f"{self._pos}: not a CSV row",
+            )  # fmt: skip
+        self._pos += n
+        return n
+
+
+def _readline(f: IO[str], path: Path, number: int) -> str:
+    line = f.readline(MAX_LINE + 1)
+    if len(line) > MAX_LINE:
+        raise LogError(path, "file", f"line {number} is longer than {MAX_LINE} characters")
+    return line
+
+
 def _parse_metadata(f: IO[str], path: Path) -> tuple[dict[str, str], list[str]]:
     """Consume metadata/comment/blank lines and the header row; return both."""
     metadata: dict[str, str] = {}
-    while True:
-        line = f.readline()
+    for number in range(1, _MAX_HEAD_LINES + 1):
+        line = _readline(f, path, number)
         if not line:
             raise LogError(path, "file", "no header row")
         stripped = line.strip()
@@ -112,8 +169,39 @@ def _parse_metadata(f: IO[str], path: Path) -> tuple[dict[str, str], list[str]]:
             if sep and key.strip():
                 metadata[key.strip()] = value.strip()
             continue
-        header = next(csv.reader([stripped]))
+        try:
+            header = next(csv.reader([stripped]))
+        except csv.Error as exc:
+            raise LogError(path, "file", f"unreadable header row ({exc})") from None
         return metadata, [h.strip() for h in header]
+    raise LogError(path, "file", f"no header row in the first {_MAX_HEAD_LINES} lines")
+
+
+def _no_known_column(path: Path, header: list[str]) -> LogError:
+    """Why a header names no channel: separator, letter case, or other names."""
+    shown = ", ".join(repr(h[:40]) for h in header[:6]) + (", ..." if len(header) > 6 else "")
+    if len(header) == 1:
+        for sep, name in ((";", "semicolons"), ("\t", "tabs"), ("|", "bars"), (" ", "spaces")):
+            if sep in header[0].strip():
+                return LogError(
+                    path, "file", f"the header is one column {shown}: separated by {name}? "
+                    "columns must be separated by commas (docs/data.md, CSV)",
+                )  # fmt: skip
+    cased = [h for h in header if h.lower() in CHANNEL_UNITS]
+    if cased:
+        return LogError(
+            path, "file", f"no known column: channel names are lower case (found {shown}); "
+            "rename the columns or use a mapping file (--map)",
+        )  # fmt: skip
+    return LogError(
+        path, "file", f"no known column in the header (found {shown}; expected "
+        f"{', '.join(CHANNEL_UNITS)}, or a mapping file --map)",
+    )  # fmt: skip
+
+
+def _short(value: object) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else f"{text[:36]}...{text[-1]}"
 
 
 def _numeric_column(path: Path, name: str, col: pd.Series) -> np.ndarray:
@@ -122,7 +210,31 @@ def _numeric_column(path: Path, name: str, col: pd.Series) -> np.ndarray:
     num = pd.to_numeric(col, errors="coerce")
     bad = num.isna() & col.notna()
     k = int(np.argmax(bad.to_numpy())) if bad.any() else 0
-    raise LogError(path, name, f"non-numeric value {col.iloc[k]!r} in data row {k + 1}")
+    raise LogError(path, name, f"non-numeric value {_short(col.iloc[k])} in data row {k + 1}")
+
+
+def _read_table(f: IO[str], path: Path, header: list[str], keep: list[str]) -> pd.DataFrame:
+    """The data rows, read in blocks of rows so that a log past ``MAX_ROWS`` stops early."""
+    reader = pd.read_csv(
+        f,
+        header=None,
+        names=header,
+        usecols=keep,
+        **_EXACT_FLOATS,
+        index_col=False,
+        skip_blank_lines=True,
+        chunksize=_BLOCK_ROWS,
+    )
+    parts, rows = [], 0
+    with reader:
+        for part in reader:
+            rows += len(part)
+            if rows > MAX_ROWS:
+                raise too_many_rows(path, "file", rows)
+            parts.append(part)
+    if not parts:
+        return pd.DataFrame(columns=keep)
+    return parts[0] if len(parts) == 1 else pd.concat(parts, ignore_index=True)
 
 
 def read_csv(path: Path, mapping: Mapping = IDENTITY) -> Run:
@@ -140,14 +252,17 @@ def read_csv(path: Path, mapping: Mapping = IDENTITY) -> Run:
 
     Raises:
         LogError: missing file, malformed or corrupt file, missing ``t``/``theta``,
-            non-numeric value, NaN/inf or empty cell, time not strictly increasing.
+            non-numeric value, NaN/inf or empty cell, time not strictly increasing,
+            a NUL byte, a line longer than ``MAX_LINE``, more than ``MAX_ROWS`` rows.
     """
     path = Path(path)
     require_file(path)
     digest = sha256_file(path)
     try:
         raw: IO[bytes] = gzip.open(path, "rb") if is_gzip_path(path) else path.open("rb")
-        with raw, io.TextIOWrapper(raw, encoding="utf-8", newline="") as f:
+        guarded = io.BufferedReader(_Guard(raw, path), buffer_size=1 << 16)
+        # utf-8-sig: a byte-order mark (spreadsheet exports) is dropped, not taken as text
+        with raw, io.TextIOWrapper(guarded, encoding="utf-8-sig", newline="") as f:
             metadata, header = _parse_metadata(f, path)
             seen: set[str] = set()
             for name in header:
@@ -162,16 +277,10 @@ def read_csv(path: Path, mapping: Mapping = IDENTITY) -> Run:
                     raise LogError(
                         path, c, f"mapped column {mapping.column(c)!r} not in the header"
                     )
+            if not sources:
+                raise _no_known_column(path, header)
             keep = sorted(set(sources.values()), key=header.index)
-            table = pd.read_csv(
-                f,
-                header=None,
-                names=header,
-                usecols=keep,
-                **_EXACT_FLOATS,
-                index_col=False,
-                skip_blank_lines=True,
-            )
+            table = _read_table(f, path, header, keep)
     except LogError:
         raise
     except (OSError, EOFError, zlib.error, UnicodeDecodeError, pd.errors.ParserError) as exc:

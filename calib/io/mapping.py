@@ -38,6 +38,8 @@ import yaml
 from calib.io._timing import TIME_BASES
 from calib.io.errors import LogError
 from calib.io.run import CHANNEL_UNITS
+from calib.safefile import MAX_YAML_BYTES, UnsafeFileError, read_bounded
+from calib.strict_yaml import strict_load
 
 #: unit -> factor to the SI unit, per SI unit of the canonical channels
 UNITS: dict[str, dict[str, float]] = {
@@ -194,13 +196,14 @@ def load_mapping(path: str | Path | None) -> Mapping:
         return IDENTITY
     where = Path(path)
     try:
-        text = where.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise LogError(where, "file", "no such mapping file") from None
-    except (OSError, UnicodeDecodeError) as exc:
+        text = read_bounded(where, MAX_YAML_BYTES).decode("utf-8")
+    except UnsafeFileError as exc:
+        reason = "no such mapping file" if exc.reason == "no such file" else exc.reason
+        raise LogError(where, "file", reason) from None
+    except UnicodeDecodeError as exc:
         raise LogError(where, "file", f"cannot read mapping file ({exc})") from None
     try:
-        doc = yaml.safe_load(text)
+        doc = strict_load(text)
     except yaml.YAMLError as exc:
         first = str(exc).splitlines()[0] if str(exc) else "invalid YAML"
         raise LogError(where, "file", f"invalid YAML in mapping file ({first})") from None

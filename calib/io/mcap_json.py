@@ -40,9 +40,11 @@ from calib.io._mcap_common import (
     Compression,
     Series,
     assemble,
+    check_samples,
     compression_type,
     mcap_errors,
     string_map,
+    time_overflow,
     to_ns,
 )
 from calib.io._mcap_iter import iter_messages, read_metadata_tolerant
@@ -137,7 +139,13 @@ def write_mcap_json(
 def _number(path: Path, key: str, value: object, topic: str, ns: int) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise LogError(path, key, f"non-numeric value {value!r} on {topic} at t={ns / 1e9!r} s")
-    out = float(value)
+    try:
+        out = float(value)
+    except OverflowError:  # a JSON integer beyond float64 (10**400)
+        raise LogError(
+            path, key, f"integer of {int(value).bit_length()} bits on {topic} at "
+            f"t={ns / 1e9!r} s is beyond the float64 range",
+        ) from None  # fmt: skip
     if not math.isfinite(out):
         kind = "NaN" if math.isnan(out) else "infinite"
         raise LogError(path, key, f"{kind} value on {topic} at t={ns / 1e9!r} s")
@@ -239,6 +247,7 @@ def read_mcap_json(path: Path, mapping: Mapping = IDENTITY) -> Run:
     def flush(topic: str) -> None:
         times, datas = batches.pop(topic)
         _decode_batch(path, topic, times, datas, series, mapped, by_key)
+        check_samples(path, series)
 
     with mcap_errors(path), path.open("rb") as f:
         metadata = read_metadata_tolerant(path, f, METADATA_NAME)
@@ -248,7 +257,10 @@ def read_mcap_json(path: Path, mapping: Mapping = IDENTITY) -> Run:
             batch = batches.get(channel.topic)
             if batch is None:
                 batch = batches[channel.topic] = (array("q"), [])
-            batch[0].append(message.log_time)
+            try:
+                batch[0].append(message.log_time)
+            except OverflowError:
+                raise time_overflow(path, channel.topic, message.log_time) from None
             batch[1].append(message.data)
             if len(batch[1]) >= _BATCH:
                 flush(channel.topic)

@@ -53,9 +53,11 @@ from calib.io._mcap_common import (
     Compression,
     Series,
     assemble,
+    check_samples,
     compression_type,
     mcap_errors,
     string_map,
+    time_overflow,
     to_ns,
 )
 from calib.io._mcap_iter import iter_messages, read_metadata_tolerant
@@ -477,6 +479,7 @@ def read_mcap_ros2(path: Path, mapping: Mapping = IDENTITY) -> Run:
     def flush(channel_id: int) -> None:
         topic, type_name, times, datas = batches.pop(channel_id)
         collect.handle_batch(topic, type_name, times, datas, decoders[channel_id])
+        check_samples(path, collect.series)
 
     with mcap_errors(path), path.open("rb") as f:
         metadata = read_metadata_tolerant(path, f, METADATA_NAME)
@@ -501,7 +504,10 @@ def read_mcap_ros2(path: Path, mapping: Mapping = IDENTITY) -> Run:
                         )
                     decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
                 batch = batches[channel.id] = (channel.topic, schema.name, array("q"), [])
-            batch[2].append(message.log_time)
+            try:
+                batch[2].append(message.log_time)
+            except OverflowError:
+                raise time_overflow(path, channel.topic, message.log_time) from None
             batch[3].append(message.data)
             if len(batch[3]) >= _BATCH:
                 flush(channel.id)

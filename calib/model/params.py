@@ -26,12 +26,55 @@ import yaml
 
 from calib.atomic import atomic_write_text
 from calib.model.ros2 import ros2_clean
+from calib.safefile import MAX_YAML_BYTES, UnsafeFileError, read_bounded
+from calib.strict_yaml import strict_load
 
 DEFAULT_NODE = "dual_worm_joint"
 
 
 class ParameterFileError(ValueError):
-    """A parameter file that cannot be used. The message is one line."""
+    """A parameter file that cannot be used. The message is one line, cut to 400 characters."""
+
+    def __init__(self, message: str) -> None:
+        line = " ".join(str(message)[:2000].split())
+        super().__init__(line if len(line) <= 400 else line[:397] + "...")
+
+
+#: ``controller.rate_hz``, Hz: the plausible control rates (docs/data.md; the logs'
+#: sample-rate range, calib.io.limits). 1e9 would make the simulator allocate 210 GiB.
+RATE_HZ_RANGE = (1.0, 100_000.0)
+
+
+@dataclass(frozen=True)
+class Range:
+    """A closed numeric range ``[lo, hi]`` (``(lo, hi]`` when ``lo_open``)."""
+
+    lo: float
+    hi: float
+    lo_open: bool = False
+
+    def text(self) -> str:
+        return f"{'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}]"
+
+    def holds(self, x: float) -> bool:
+        return (self.lo < x if self.lo_open else self.lo <= x) and x <= self.hi
+
+
+#: Optional controller keys (docs/data.md, "Optional controller keys"; read by the
+#: simulator's ``ControlExtras``): a numeric range, or the words allowed.
+OPTIONAL_CONTROLLER: dict[str, Range | tuple[str, ...]] = {
+    "deadband": Range(0.0, 1000.0),  # N m of tau_u: the channel's plausible range
+    "velocity_source": ("worm", "link"),
+    "position_source": ("link", "worm"),
+    "velocity_cutoff_hz": Range(0.0, RATE_HZ_RANGE[1]),  # 0: no low-pass
+    "accel_cutoff_hz": Range(0.0, RATE_HZ_RANGE[1]),
+    "integral_limit": Range(0.0, 1000.0),  # rad s
+    "accel_limit": Range(0.0, 1e6),  # rad/s^2; 0: from follower_torque
+    "follower_slew": Range(0.0, 1e6, lo_open=True),  # N m/s
+}
+
+#: Largest ``calibration.std`` entry (every plant value is below 1 in SI).
+MAX_STD = 1000.0
 
 
 @dataclass(frozen=True)
@@ -153,8 +196,12 @@ class ParameterFile:
 
 def _number(path: Path, where: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ParameterFileError(f"{path}: {where}: not a number ({value!r})")
-    out = float(value)
+        shown = repr(value) if len(repr(value)) <= 60 else repr(value)[:56] + "..."
+        raise ParameterFileError(f"{path}: {where}: not a number ({shown})")
+    try:
+        out = float(value)
+    except OverflowError:
+        raise ParameterFileError(f"{path}: {where}: integer beyond the float64 range") from None
     if not math.isfinite(out):
         raise ParameterFileError(f"{path}: {where}: not finite ({value!r})")
     return out
@@ -223,7 +270,12 @@ def controller_from_mapping(path: Path, raw: Any) -> ControllerParams:
         k: _number(path, f"controller.{k}", raw[k])
         for k in ("rate_hz", "K_u", "follower_torque", "hold_torque", "torque_limit")
     }
-    for k in ("rate_hz", "K_u", "torque_limit"):
+    lo, hi = RATE_HZ_RANGE
+    if not lo <= scal["rate_hz"] <= hi:
+        raise ParameterFileError(
+            f"{path}: controller.rate_hz: must be in [{lo:g}, {hi:g}] Hz (got {scal['rate_hz']})"
+        )
+    for k in ("K_u", "torque_limit"):
         if scal[k] <= 0.0:
             raise ParameterFileError(f"{path}: controller.{k}: must be > 0 (got {scal[k]})")
     for k in ("follower_torque", "hold_torque"):
@@ -232,12 +284,49 @@ def controller_from_mapping(path: Path, raw: Any) -> ControllerParams:
                 f"{path}: controller.{k}: must be in [0, torque_limit] (got {scal[k]})"
             )
     extra = {k: v for k, v in raw.items() if k not in CONTROLLER_KEYS}
+    for k, v in extra.items():
+        _check_optional(path, k, v)
     return ControllerParams(
         alpha_unwinding=_gains(path, "controller.alpha_unwinding", raw["alpha_unwinding"]),
         beta_unwinding=_gains(path, "controller.beta_unwinding", raw["beta_unwinding"]),
         extra=extra,
         **scal,
     )
+
+
+def _check_optional(path: Path, key: str, value: Any) -> None:
+    """An optional controller key: its type and range (:data:`OPTIONAL_CONTROLLER`)."""
+    spec = OPTIONAL_CONTROLLER.get(key)
+    where = f"controller.{key}"
+    if spec is None:
+        return  # more keys may be added (docs/data.md); they are kept on save
+    if isinstance(spec, tuple):
+        if value not in spec:
+            shown = repr(value) if len(repr(value)) <= 60 else repr(value)[:56] + "..."
+            raise ParameterFileError(
+                f"{path}: {where}: must be one of {', '.join(spec)} (got {shown})"
+            )
+        return
+    x = _number(path, where, value)
+    if not spec.holds(x):
+        raise ParameterFileError(f"{path}: {where}: must be in {spec.text()} (got {x})")
+
+
+def _check_std(path: Path, calibration: dict[str, Any]) -> None:
+    """``calibration.std``: a map of key -> a finite std in [0, MAX_STD] (or no value)."""
+    std = calibration.get("std")
+    if std is None:
+        return
+    if not isinstance(std, dict):
+        raise ParameterFileError(f"{path}: calibration.std: not a mapping")
+    for key, value in std.items():
+        if value is None:
+            continue
+        x = _number(path, f"calibration.std.{key}", value)
+        if not 0.0 <= x <= MAX_STD:
+            raise ParameterFileError(
+                f"{path}: calibration.std.{key}: must be in [0, {MAX_STD:g}] (got {x})"
+            )
 
 
 def _nodes(path: Path, doc: Any, prefix: tuple[str, ...] = ()) -> list[tuple[str, Any]]:
@@ -272,6 +361,10 @@ def params_from_yaml_dict(path: Path, doc: Any, node: str | None = None) -> Para
     if not isinstance(doc, dict) or not doc:
         raise ParameterFileError(f"{path}: file: not a ROS 2 parameter file (no node mapping)")
     nodes = _nodes(path, doc)
+    names = [n.strip("/") for n, _ in nodes]
+    for n in names:
+        if names.count(n) > 1:
+            raise ParameterFileError(f"{path}: {n}: node defined twice (as {n!r} and nested)")
     if node is None:
         if len(nodes) != 1:
             raise ParameterFileError(
@@ -292,6 +385,7 @@ def params_from_yaml_dict(path: Path, doc: Any, node: str | None = None) -> Para
     calibration = params.get("calibration") or {}
     if not isinstance(calibration, dict):
         raise ParameterFileError(f"{path}: calibration: not a mapping")
+    _check_std(path, calibration)
     return ParameterFile(plant, controller, dict(calibration), node, plant_extra)
 
 
@@ -302,27 +396,41 @@ def load_params(path: str | os.PathLike[str], node: str | None = DEFAULT_NODE) -
         path: the YAML file.
         node: the expected top-level node name; ``None`` accepts any single node.
 
+    Only a regular file of at most ``MAX_YAML_BYTES`` (1 MiB) is read; the YAML
+    may not hold aliases, anchors, duplicate keys, integers beyond int64 or more
+    than 64 levels of nesting (:mod:`calib.strict_yaml`, the ROS 2 rules).
+
     Raises:
         ParameterFileError: one line naming the file, the key and the problem.
     """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ParameterFileError(f"{p}: file: not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
+        text = read_bounded(p, MAX_YAML_BYTES).decode("utf-8")
+    except UnsafeFileError as exc:
+        reason = "not found" if exc.reason == "no such file" else exc.reason
+        raise ParameterFileError(f"{p}: file: {reason}") from None
+    except UnicodeDecodeError as exc:
         raise ParameterFileError(f"{p}: file: cannot read ({exc})") from None
     try:
-        doc = yaml.safe_load(text)
+        doc = strict_load(text)
     except yaml.YAMLError as exc:
         first = str(exc).splitlines()[0] if str(exc) else "invalid YAML"
         raise ParameterFileError(f"{p}: file: invalid YAML ({first})") from None
     return params_from_yaml_dict(p, doc, node)
 
 
+class _NoAliasDumper(yaml.SafeDumper):
+    """Writes a value shared by two keys twice: rcl (and :func:`load_params`) refuse aliases."""
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
+
+
 def dump_params(pf: ParameterFile) -> str:
-    """The YAML text of a parameter file (key order as in docs/data.md)."""
-    return yaml.safe_dump(pf.to_yaml_dict(), sort_keys=False, default_flow_style=False)
+    """The YAML text of a parameter file (key order as in docs/data.md), without aliases."""
+    return yaml.dump(
+        pf.to_yaml_dict(), Dumper=_NoAliasDumper, sort_keys=False, default_flow_style=False
+    )
 
 
 def save_params(pf: ParameterFile, path: str | os.PathLike[str]) -> None:

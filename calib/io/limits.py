@@ -1,0 +1,116 @@
+"""What a log may hold: size limits, the plausible sample rate, each channel's range.
+
+docs/data.md, "Limits and plausible values", is the user's copy of these numbers
+(``tests/test_docs.py`` checks it). The ranges are not the sensors' full scales
+but generous bounds around them (docs/model.md, "The paper's hardware"): a value
+beyond them is a corrupt cell or a unit error, never a measurement, and would
+overflow or swamp the estimators' arithmetic (a theta of 1e308).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from calib.io.errors import LogError
+from calib.io.run import CHANNEL_UNITS
+
+#: Sample rates a log may have (median interval of ``t``): a 1 Hz logger is already
+#: too slow for a 600 Hz controller's dynamics, 100 kHz is above any joint's
+#: current loop. Times in ms, us or ns read as s land outside (L7, L8 of issue 16).
+MIN_RATE_HZ = 1.0
+MAX_RATE_HZ = 100_000.0
+
+#: Samples (rows, or messages per channel) one log may hold: 3 hours at 600 Hz, or
+#: 1 h 23 min at 1 kHz. A day of logging at 600 Hz is 52 M samples, 4 GB of float64
+#: for 10 channels: split into hourly files (the scheduled job reads a folder).
+#: Reading the largest log allowed stays under about 500 MB (benchmarks/RESULTS.md).
+MAX_ROWS = 5_000_000
+
+#: Bytes of one log file (compressed size for .csv.gz, .mcap, .db3): 5 M rows of
+#: 11 channels of ``repr`` floats are about 1.1 GB of CSV.
+MAX_LOG_BYTES = 2 << 30
+
+#: Characters of one CSV line (header, metadata or data row); a row of 11 floats
+#: is under 300 characters.
+MAX_LINE = 65_536
+
+#: Largest magnitude of each channel, SI (docs/data.md): angles up to what the
+#: link's 24-bit counter of a 20 000 count/rev encoder holds (+-2635 rad, so
+#: 1e4 rad), worm angles N (73) times that; torques and forces 100 times and
+#: more the 12-bit channels' and motors' full scale (10 N m, 0.4 N m, 20 N);
+#: deflections of a metre; times up to 1e10 s (year 2286 as a Unix time).
+CHANNEL_LIMITS: dict[str, float] = {
+    "t": 1e10,
+    "theta": 1e4,
+    "tau_u": 1e3,
+    "tau_m_alpha": 100.0,
+    "tau_m_beta": 100.0,
+    "phi_alpha": 1e6,
+    "phi_beta": 1e6,
+    "theta_d": 1e4,
+    "f_tip": 1e5,
+    "d_tip": 1.0,
+    "d_axial": 1.0,
+}
+
+assert set(CHANNEL_LIMITS) == set(CHANNEL_UNITS)
+
+
+def too_many_rows(path: Path, channel: str, n: int) -> LogError:
+    """The error for a log past :data:`MAX_ROWS`."""
+    return LogError(
+        path, channel, f"more than {MAX_ROWS} samples (the limit of one log, docs/data.md); "
+        "split the log into shorter files",
+    )  # fmt: skip
+
+
+def check_rate(path: Path, t: np.ndarray) -> float:
+    """The sample rate (Hz, median interval); :class:`LogError` outside the plausible range."""
+    if t.size < 2:
+        raise LogError(
+            path, "t", f"too short: {t.size} sample; a log needs at least 2 (a sample rate)"
+        )
+    with np.errstate(over="ignore", invalid="ignore"):
+        dt = float(np.median(np.diff(t)))
+    rate = 1.0 / dt if dt > 0 else float("inf")
+    if not MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
+        raise LogError(
+            path, "t", f"implausible sample rate {rate:.3g} Hz (median interval {dt:.3g} s; "
+            f"expected {MIN_RATE_HZ:g} Hz to {MAX_RATE_HZ:g} Hz): is t in s? A mapping file "
+            "converts ms, us or ns (unit: ms)",
+        )  # fmt: skip
+    return rate
+
+
+def check_ranges(path: Path, data: pd.DataFrame) -> None:
+    """:class:`LogError` naming the first channel with a value beyond :data:`CHANNEL_LIMITS`."""
+    t = data["t"].to_numpy(dtype=np.float64)
+    for name in data.columns:
+        limit = CHANNEL_LIMITS.get(str(name))
+        if limit is None:
+            continue
+        values = np.abs(data[name].to_numpy(dtype=np.float64))
+        k = int(np.argmax(values))
+        if values[k] > limit:
+            bad = int((values > limit).sum())
+            raise LogError(
+                path, str(name), f"value {float(data[name].iloc[k])!r} at t={float(t[k])!r} s "
+                f"outside the plausible range +-{limit:g} {CHANNEL_UNITS[str(name)]} "
+                f"({bad} of {values.size} samples)",
+            )  # fmt: skip
+
+
+def check_plausible(path: Path, data: pd.DataFrame) -> None:
+    """Sample rate and channel ranges of a run read from ``path`` (docs/data.md).
+
+    Raises:
+        LogError: fewer than 2 samples, a sample rate outside
+            [:data:`MIN_RATE_HZ`, :data:`MAX_RATE_HZ`], or a value out of range.
+    """
+    if len(data) > MAX_ROWS:
+        raise too_many_rows(path, "t", len(data))
+    check_rate(path, data["t"].to_numpy(dtype=np.float64))
+    check_ranges(path, data)
