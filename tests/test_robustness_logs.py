@@ -265,8 +265,10 @@ def test_L7_picosecond_steps_are_an_implausible_rate(tmp_path):
     one_line(["estimate", p], p, "t", "implausible sample rate 1e+12 Hz")
 
 
-@pytest.mark.parametrize(("unit", "scale", "offset"),
-                         [("ms", 1e3, 0.0), ("us", 1e6, 0.0), ("epoch-ns", 1e9, 1.7e18)])  # fmt: skip
+UNITS = [("ms", 1e3, 0.0), ("us", 1e6, 0.0), ("epoch-ns", 1e9, 1.7e18)]
+
+
+@pytest.mark.parametrize(("unit", "scale", "offset"), UNITS)
 def test_L8_times_in_other_units_are_an_implausible_rate(tmp_path, unit, scale, offset):
     """L8: times in ms, us or epoch ns gave `Singular matrix` with no file named."""
     d = shipped()
