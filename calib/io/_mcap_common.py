@@ -57,6 +57,7 @@ _CORRUPT: tuple[type[BaseException], ...] = (
     RuntimeError,
     MemoryError,
     OSError,
+    OverflowError,
 )
 try:
     import zstandard

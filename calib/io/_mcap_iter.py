@@ -119,6 +119,7 @@ _BAD_BYTES: tuple[type[BaseException], ...] = (
     RuntimeError,  # lz4
     MemoryError,
     EOFError,
+    OverflowError,  # a record length beyond an index (a flipped length field)
 )
 try:
     import zstandard

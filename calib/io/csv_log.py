@@ -55,8 +55,6 @@ _EXACT_FLOATS: dict[str, str] = (
 
 #: Lines before the header (metadata, comments, blanks) read at most.
 _MAX_HEAD_LINES = 10_000
-#: Rows parsed per block (the row limit is checked after each).
-_BLOCK_ROWS = 1_000_000
 
 
 def is_gzip_path(path: Path) -> bool:
@@ -214,8 +212,8 @@ def _numeric_column(path: Path, name: str, col: pd.Series) -> np.ndarray:
 
 
 def _read_table(f: IO[str], path: Path, header: list[str], keep: list[str]) -> pd.DataFrame:
-    """The data rows, read in blocks of rows so that a log past ``MAX_ROWS`` stops early."""
-    reader = pd.read_csv(
+    """The data rows; parsing stops one row past ``MAX_ROWS`` (a gzip bomb stops there)."""
+    table = pd.read_csv(
         f,
         header=None,
         names=header,
@@ -223,18 +221,11 @@ def _read_table(f: IO[str], path: Path, header: list[str], keep: list[str]) -> p
         **_EXACT_FLOATS,
         index_col=False,
         skip_blank_lines=True,
-        chunksize=_BLOCK_ROWS,
+        nrows=MAX_ROWS + 1,
     )
-    parts, rows = [], 0
-    with reader:
-        for part in reader:
-            rows += len(part)
-            if rows > MAX_ROWS:
-                raise too_many_rows(path, "file", rows)
-            parts.append(part)
-    if not parts:
-        return pd.DataFrame(columns=keep)
-    return parts[0] if len(parts) == 1 else pd.concat(parts, ignore_index=True)
+    if len(table) > MAX_ROWS:
+        raise too_many_rows(path, "file", len(table))
+    return table
 
 
 def read_csv(path: Path, mapping: Mapping = IDENTITY) -> Run:

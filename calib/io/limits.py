@@ -23,15 +23,16 @@ from calib.io.run import CHANNEL_UNITS
 MIN_RATE_HZ = 1.0
 MAX_RATE_HZ = 100_000.0
 
-#: Samples (rows, or messages per channel) one log may hold: 3 hours at 600 Hz, or
-#: 1 h 23 min at 1 kHz. A day of logging at 600 Hz is 52 M samples, 4 GB of float64
-#: for 10 channels: split into hourly files (the scheduled job reads a folder).
-#: Reading the largest log allowed stays under about 500 MB (benchmarks/RESULTS.md).
-MAX_ROWS = 5_000_000
+#: Samples (rows, or messages per channel) one log may hold: 1 hour at 1 kHz, or
+#: 100 minutes at the paper's 600 Hz. A day of logging is many files (the scheduled
+#: job reads a folder of them): a day at 600 Hz in one file would be 52 M samples,
+#: 3 GB of float64 for 8 channels. A CSV at the limit loads in about 500 MB
+#: (benchmarks/RESULTS.md, "Log ingest" and "Robustness").
+MAX_ROWS = 3_600_000
 
-#: Bytes of one log file (compressed size for .csv.gz, .mcap, .db3): 5 M rows of
-#: 11 channels of ``repr`` floats are about 1.1 GB of CSV.
-MAX_LOG_BYTES = 2 << 30
+#: Bytes of one log file (compressed size for .csv.gz, .mcap, .db3): 3.6 M rows of
+#: all 11 channels as ``repr`` floats are about 750 MB of CSV.
+MAX_LOG_BYTES = 1 << 30
 
 #: Characters of one CSV line (header, metadata or data row); a row of 11 floats
 #: is under 300 characters.
