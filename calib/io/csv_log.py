@@ -248,7 +248,6 @@ def read_csv(path: Path, mapping: Mapping = IDENTITY) -> Run:
     """
     path = Path(path)
     require_file(path)
-    digest = sha256_file(path)
     try:
         raw: IO[bytes] = gzip.open(path, "rb") if is_gzip_path(path) else path.open("rb")
         guarded = io.BufferedReader(_Guard(raw, path), buffer_size=1 << 16)
@@ -280,6 +279,7 @@ def read_csv(path: Path, mapping: Mapping = IDENTITY) -> Run:
         raise LogError(path, "file", "no data rows after the header") from None
     if len(table) == 0:
         raise LogError(path, "file", "no data rows after the header")
+    digest = sha256_file(path)  # after the parse: a file refused early is not read twice
     data = pd.DataFrame(
         {c: mapping.to_si(c, _numeric_column(path, c, table[col])) for c, col in sources.items()},
         index=None,
