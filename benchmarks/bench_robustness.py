@@ -122,7 +122,7 @@ def main() -> None:
     body = (
         "`python benchmarks/bench_robustness.py`: each absurd input of shared/audits/fuzz.md "
         "read in a fresh process (`read_run` or `load_params`). Peak RSS is `ru_maxrss` "
-        "after the read; the imports alone are the difference to the column after it.\n"
+        'after the read; "above imports" is that minus `ru_maxrss` after the imports.\n'
         f"Target (issue 16): refused in one short line, under {TARGET_S:g} s and "
         f"{TARGET_MIB:g} MB.\n\n"
         "| row | input | file MiB | s | peak RSS MiB | above imports MiB | line chars "

@@ -346,12 +346,18 @@ def test_example_file_is_the_shipped_file():
 
 
 def test_optional_controller_keys():
-    rows = table(DATA, "key", "default", "unit", "meaning")
+    from calib.model.params import OPTIONAL_CONTROLLER
+
+    rows = table(DATA, "key", "default", "unit", "range", "meaning")
     fields = {f.name: f.default for f in dataclasses.fields(ControlExtras)}
     assert [r[0] for r in rows] == list(fields)
-    for key, default, *_ in rows:
+    assert list(OPTIONAL_CONTROLLER) == list(fields)
+    for key, default, _unit, spec, _meaning in rows:
         expected = fields[key]
         assert (float(default) if isinstance(expected, float) else default) == expected, key
+        checked = OPTIONAL_CONTROLLER[key]
+        text = ", ".join(checked) if isinstance(checked, tuple) else checked.text()
+        assert spec == text, key  # issue 16, P3: the documented range is the one enforced
 
 
 # --------------------------------------------------------------------------- links

@@ -392,3 +392,22 @@ def test_logs_are_read_only_from_regular_files(tmp_path, kind):
     res = _subprocess_inspect(p, timeout=60)
     assert res.returncode == 2, res.stderr
     assert res.stderr.strip().startswith(f"skipped: {p}: file: {reason}"), res.stderr
+
+
+def test_plausible_ranges_are_documented():
+    """docs/data.md, "Limits and plausible values", is calib.io.limits."""
+    from calib.io import limits
+
+    from .test_docs import DATA, table
+
+    rows = table(DATA, "channel", "plausible range", "why")
+    assert [r[0] for r in rows] == list(CHANNEL_LIMITS)
+    for channel, spec, _ in rows:
+        value, unit = spec.removeprefix("+-").split(" ", 1)
+        assert float(value) == CHANNEL_LIMITS[channel], channel
+        assert unit == limits.CHANNEL_UNITS[channel], channel
+    text = " ".join(DATA.split())
+    assert f"at most {limits.MAX_ROWS:,} samples per log".replace(",", " ") in text
+    assert f"at most {limits.MAX_LOG_BYTES >> 30} GiB per file" in text
+    assert f"longer than {limits.MAX_LINE} characters" in text
+    assert f"[{limits.MIN_RATE_HZ:g} Hz, {limits.MAX_RATE_HZ / 1000:g} kHz]" in text
