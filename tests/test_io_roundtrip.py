@@ -16,7 +16,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from calib.io import LogError, Run, read_run, write_run
 from calib.io.csv_log import read_csv, write_csv
-from calib.io.mcap_json import write_mcap_json
+from calib.io.mcap_json import read_mcap_json, write_mcap_json
 from calib.io.mcap_ros2 import SEPARATOR, read_mcap_ros2, write_mcap_ros2
 
 FS = 600.0  # Hz
@@ -239,9 +239,14 @@ def test_csv_extreme_floats_exact(tmp_path: Path) -> None:
     run.data["theta"] = extreme
     for path in [tmp_path / "x.csv", tmp_path / "x.csv.gz", tmp_path / "x.mcap"]:
         write_run(run, path)
-        back = read_run(path).data["theta"]
+        # the format's own reader: read_run refuses the 1.8e308 (issue 16, L10: a theta
+        # outside its plausible range), and that is the only thing it refuses here
+        read = read_csv if path.suffix != ".mcap" else read_mcap_json
+        back = read(path).data["theta"]
         # bit patterns, so that -0.0 and subnormals count
         np.testing.assert_array_equal(bits(back), bits(extreme), err_msg=path.name)
+        with pytest.raises(LogError, match=r"theta: value -1\.7976931348623157e\+308 at"):
+            read_run(path)
 
 
 def test_csv_text_layout(tmp_path: Path) -> None:
