@@ -411,3 +411,20 @@ def test_plausible_ranges_are_documented():
     assert f"at most {limits.MAX_LOG_BYTES >> 30} GiB per file" in text
     assert f"longer than {limits.MAX_LINE} characters" in text
     assert f"[{limits.MIN_RATE_HZ:g} Hz, {limits.MAX_RATE_HZ / 1000:g} kHz]" in text
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs FIFOs")
+def test_mapping_and_bag_metadata_are_read_only_from_regular_files(tmp_path):
+    """Bounded resources: the YAML beside a log (mapping, metadata.yaml) is checked too."""
+    from calib.io import load_mapping
+
+    m = tmp_path / "map.yaml"
+    m.symlink_to("/dev/zero")
+    with pytest.raises(LogError, match="not a regular file"):
+        load_mapping(m)
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    shutil.copy(LOGS / "worn-excite-ros2.mcap", bag / "a.mcap")
+    os.mkfifo(bag / "metadata.yaml")
+    with pytest.raises(LogError, match=r"metadata\.yaml: file: not a regular file \(a FIFO\)"):
+        read_run(bag)
