@@ -81,7 +81,8 @@ def assert_canonical(run: Run, path: Path) -> None:
         values = data[name].to_numpy(dtype=np.float64)
         assert np.all(np.abs(values) <= CHANNEL_LIMITS[name]), name
     rate = 1.0 / float(np.median(np.diff(data["t"].to_numpy())))
-    assert MIN_RATE_HZ <= rate <= MAX_RATE_HZ
+    static = "f_tip" in data.columns and "d_tip" in data.columns  # no lower bound (a table)
+    assert (0.0 if static else MIN_RATE_HZ) <= rate <= MAX_RATE_HZ
 
 
 def run_or_own_error(path: Path) -> None:

@@ -428,3 +428,17 @@ def test_mapping_and_bag_metadata_are_read_only_from_regular_files(tmp_path):
     os.mkfifo(bag / "metadata.yaml")
     with pytest.raises(LogError, match=r"metadata\.yaml: file: not a regular file \(a FIFO\)"):
         read_run(bag)
+
+
+def test_L8_a_static_table_of_one_row_a_minute_is_no_rate_error(tmp_path):
+    """L8's rate bound is for motion logs: a static test read by hand has no lower bound."""
+    n = 12
+    data = pd.DataFrame({"t": np.arange(n) * 60.0, "theta": np.zeros(n)})
+    data["f_tip"], data["d_tip"] = np.linspace(0, 20, n), np.linspace(0, 4e-4, n)
+    p = tmp_path / "table.csv"
+    write_run(Run(data), p)
+    assert len(read_run(p).data) == n
+    data["t"] = np.arange(n) * 1e-6  # the upper bound holds for every log
+    write_run(Run(data), p)
+    with pytest.raises(LogError, match="implausible sample rate"):
+        read_run(p)

@@ -68,7 +68,7 @@ def too_many_rows(path: Path, channel: str, n: int) -> LogError:
     )  # fmt: skip
 
 
-def check_rate(path: Path, t: np.ndarray) -> float:
+def check_rate(path: Path, t: np.ndarray, min_rate: float = MIN_RATE_HZ) -> float:
     """The sample rate (Hz, median interval); :class:`LogError` outside the plausible range."""
     if t.size < 2:
         raise LogError(
@@ -77,10 +77,10 @@ def check_rate(path: Path, t: np.ndarray) -> float:
     with np.errstate(over="ignore", invalid="ignore"):
         dt = float(np.median(np.diff(t)))
     rate = 1.0 / dt if dt > 0 else float("inf")
-    if not MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
+    if not min_rate <= rate <= MAX_RATE_HZ:
         raise LogError(
             path, "t", f"implausible sample rate {rate:.3g} Hz (median interval {dt:.3g} s; "
-            f"expected {MIN_RATE_HZ:g} Hz to {MAX_RATE_HZ:g} Hz): is t in s? A mapping file "
+            f"expected {min_rate:g} Hz to {MAX_RATE_HZ:g} Hz): is t in s? A mapping file "
             "converts ms, us or ns (unit: ms)",
         )  # fmt: skip
     return rate
@@ -107,11 +107,15 @@ def check_ranges(path: Path, data: pd.DataFrame) -> None:
 def check_plausible(path: Path, data: pd.DataFrame) -> None:
     """Sample rate and channel ranges of a run read from ``path`` (docs/data.md).
 
+    A static test (``f_tip`` and ``d_tip``, docs/data.md) may be a table read off
+    the gauges by hand, a row a minute: it has no lower rate bound.
+
     Raises:
         LogError: fewer than 2 samples, a sample rate outside
             [:data:`MIN_RATE_HZ`, :data:`MAX_RATE_HZ`], or a value out of range.
     """
     if len(data) > MAX_ROWS:
         raise too_many_rows(path, "t", len(data))
-    check_rate(path, data["t"].to_numpy(dtype=np.float64))
+    static = "f_tip" in data.columns and "d_tip" in data.columns
+    check_rate(path, data["t"].to_numpy(dtype=np.float64), 0.0 if static else MIN_RATE_HZ)
     check_ranges(path, data)
