@@ -427,6 +427,54 @@ def test_csv_cut_right_after_its_header_is_skipped(tmp_path):
     assert [Path(s["file"]).name for s in r.skipped] == ["cut.csv"]
 
 
+def test_a_log_that_cannot_join_the_batch_is_skipped_and_the_rest_used(five_days, tmp_path):
+    """Issue 15 item 9: the shipped single-worm log in a folder of dual-worm logs made
+    the whole batch 'nothing_to_do' (naming another file) and marked every log used."""
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    good = logs / "day0.csv.gz"
+    shutil.copyfile(five_days.logs / "day0.csv.gz", good)
+    single = logs / "single-worm-backlash.csv.gz"
+    shutil.copyfile(DATASETS / "logs" / single.name, single)
+    params = tmp_path / "p.yaml"
+    shutil.copyfile(WORN, params)
+    db = tmp_path / "h.sqlite"
+    r = recalibrate(logs, params, db, draws=DRAWS)
+    assert (r.exit_code, r.decision) == (EXIT_OK, "no_change"), r.reason
+    assert r.new_logs == [str(good)]
+    assert [s["file"] for s in r.skipped] == [str(single)]
+    assert r.skipped[0]["error"] == (
+        f"{single}: rig: a single-worm log cannot join the batch "
+        "(1 of the 2 new logs are dual-worm)"
+    )
+    with History(db) as h:
+        rows = {Path(g["path"]).name: g for g in h.logs()}
+    assert rows["day0.csv.gz"]["status"] == "processed"
+    assert rows[single.name]["status"] == "skipped"
+    assert rows[single.name]["error"] == r.skipped[0]["error"]
+
+
+def test_batch_misfits_keeps_the_rig_most_logs_come_from():
+    import pandas as pd
+
+    from calib.io.run import Run
+    from calib.jobs.recalibrate import batch_misfits
+
+    cols = {"t": [0.0, 1.0], "theta": [0.0, 0.0], "tau_u": [0.0, 0.0], "tau_m_alpha": [0.0, 0.0]}
+    single = Run(pd.DataFrame(cols))
+    dual = Run(pd.DataFrame({**cols, "tau_m_beta": [0.0, 0.0]}))
+    static = Run(pd.DataFrame({"t": [0.0, 1.0], "f_tip": [0.0, 1.0], "d_tip": [0.0, 0.0]}))
+    assert batch_misfits([dual, single, dual]) == {
+        1: "rig: a single-worm log cannot join the batch (2 of the 3 new logs are dual-worm)"
+    }
+    assert set(batch_misfits([single, single, dual])) == {2}
+    assert set(batch_misfits([single, dual])) == {0}  # a tie: the dual-worm joint
+    assert batch_misfits([static, dual])[0].startswith("theta: missing channel")
+    assert batch_misfits([dual, single]) == {
+        1: "rig: a single-worm log cannot join the batch (1 of the 2 new logs are dual-worm)"
+    }
+
+
 def test_bad_configuration_exits_2(tmp_path):
     logs = tmp_path / "logs"
     logs.mkdir()

@@ -58,6 +58,11 @@ class Run:
         return [c for c in self.data.columns]
 
     @property
+    def single_worm(self) -> bool:
+        """A single-worm rig's log: no beta motor torque (docs/data.md)."""
+        return "tau_m_beta" not in self.data
+
+    @property
     def period(self) -> float:
         """Median sample period, s."""
         t = self.data["t"].to_numpy()

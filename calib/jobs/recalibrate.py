@@ -36,6 +36,7 @@ from calib.io.errors import LogError
 from calib.io.mapping import Mapping
 from calib.io.run import Run
 from calib.jobs.calibrate import (
+    MOTION_CHANNELS,
     CalibrationInputError,
     CalibrationResult,
     load_current,
@@ -149,6 +150,32 @@ def recalibrate(logs_dir: str | Path, params: str | Path, db: str | Path,
         return RecalibrationResult(EXIT_BAD_CONFIG, "bad_config", str(exc))
 
 
+def batch_misfits(runs: list[Run]) -> dict[int, str]:
+    """Which runs cannot join one batch fit, by index, with the reason.
+
+    A run without the motion channels (a static test) cannot be fitted, and single-
+    and dual-worm runs cannot be fitted together: the batch is the rig most of the
+    new logs come from (the dual-worm joint on a tie). One such log must not sink
+    the others (issue 15 item 9).
+    """
+    out: dict[int, str] = {}
+    for k, run in enumerate(runs):
+        missing = [c for c in MOTION_CHANNELS if c not in run.data]
+        if missing:
+            out[k] = (f"{missing[0]}: missing channel: cannot join the batch (friction "
+                      f"calibration needs {', '.join(MOTION_CHANNELS)})")  # fmt: skip
+    rest = [k for k in range(len(runs)) if k not in out]
+    n_single = sum(runs[k].single_worm for k in rest)
+    single = n_single > len(rest) - n_single
+    for k in rest:
+        if runs[k].single_worm != single:
+            rig, batch = ("single", "dual") if runs[k].single_worm else ("dual", "single")
+            n_batch = n_single if single else len(rest) - n_single
+            out[k] = (f"rig: a {rig}-worm log cannot join the batch ({n_batch} of the "
+                      f"{len(rest)} new logs are {batch}-worm)")  # fmt: skip
+    return out
+
+
 def _stamp(t: datetime) -> str:
     return t.strftime("%Y-%m-%dT%H:%M:%SZ")
 
@@ -218,6 +245,13 @@ def _job(logs_dir, params, db, mapping, min_change, tracking_threshold, estimato
             log_rows.append({"sha256": sha, "path": str(p), "status": "processed",
                              "duration_s": float(t[-1] - t[0]),
                              "max_tracking_error_rad": _tracking_error(run)})  # fmt: skip
+        misfits = batch_misfits(runs)
+        for k in sorted(misfits, reverse=True):  # skipped, named and recorded; the rest used
+            p = paths.pop(k)
+            runs.pop(k)
+            row = next(r for r in log_rows if r["path"] == str(p))
+            row.update(status="skipped", error=f"{p}: {misfits[k]}")
+            skipped.append({"file": str(p), "error": row["error"]})
         if not runs:
             reason = f"no usable new logs ({len(skipped)} skipped)"
             jid = record("nothing_to_do", reason, EXIT_OK, log_rows, [], [], None, [])
@@ -244,6 +278,9 @@ def _job(logs_dir, params, db, mapping, min_change, tracking_threshold, estimato
             prop = propose(runs, paths, current, estimator)
         except CalibrationInputError as exc:
             reason = f"the batch could not be estimated: {exc}"
+            for row in log_rows:  # recorded as skipped, with the reason, not as used
+                if row["status"] == "processed":
+                    row.update(status="skipped", error=reason)
             jid = record("nothing_to_do", reason, EXIT_OK, log_rows, estimates, trajectories,
                          None, [])  # fmt: skip
             return RecalibrationResult(EXIT_OK, "nothing_to_do", reason, [str(p) for p in paths],
