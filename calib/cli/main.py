@@ -15,6 +15,7 @@ from calib.cli.logopts import one_line_warnings
 from calib.cli.measure import measure_app
 from calib.cli.recalibrate import history_command, recalibrate_command
 from calib.cli.report import report_command
+from calib.cli.rollback import rollback_command
 from calib.cli.simulate import simulate_command
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__)
@@ -26,6 +27,7 @@ app.command("validate")(validate_command)
 app.command("compare")(compare_command)
 app.command("recalibrate")(recalibrate_command)
 app.command("history")(history_command)
+app.command("rollback")(rollback_command)
 app.command("report")(report_command)
 app.add_typer(measure_app, name="measure")
 

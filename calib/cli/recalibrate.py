@@ -15,7 +15,7 @@ from calib.jobs.recalibrate import EXIT_BAD_CONFIG, recalibrate
 from calib.validation.criteria import PAPER_ERROR
 
 
-def _default_db(params: Path) -> Path:
+def default_db(params: Path) -> Path:
     return params.with_name(params.name.split(".")[0] + ".history.sqlite")
 
 
@@ -49,7 +49,7 @@ def recalibrate_command(
     needed but failed validation (alert); 2 bad configuration; 3 another job holds
     the lock on this parameter file.
     """
-    db = db or _default_db(params)
+    db = db or default_db(params)
     map = mapping_for(map, time, EXIT_BAD_CONFIG)  # type: ignore[assignment]
     with progress_bar(quiet) as bar:
         r = recalibrate(logs, params, db, map, min_change, tracking_threshold, estimator,
@@ -77,7 +77,8 @@ def history_rows(db: Path, param: str | None = None) -> dict[str, Any]:
         jobs = h.jobs()
         est = h.estimates(param=param, scope="batch")
         logs = h.logs()
-    return {"jobs": jobs, "estimates": est, "logs": logs}
+        versions = [{k: v for k, v in f.items() if k != "content"} for f in h.param_files()]
+    return {"jobs": jobs, "estimates": est, "logs": logs, "versions": versions}
 
 
 def history_command(
@@ -85,7 +86,13 @@ def history_command(
     param: Annotated[str | None, typer.Option(help="only this parameter")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
 ) -> None:
-    """Past recalibration jobs and estimates per parameter; updates marked with '*'."""
+    """Past recalibration jobs, parameter file versions and estimates per parameter.
+
+    Updates are marked with '*'. Each version (a file a job replaced or wrote) has a
+    number N for 'calib rollback --to N'.
+
+    Exit codes: 0 listed; 2 no such database, or not one of this tool's.
+    """
     if not db.exists():
         typer.echo(f"error: {db}: no such history database", err=True)
         raise typer.Exit(EXIT_BAD_CONFIG)
@@ -101,6 +108,12 @@ def history_command(
     for j in rows["jobs"]:
         mark = "*" if j["decision"] == "updated" else " "
         typer.echo(f"{j['id']:>4}{mark}{j['started_utc']:<21} {j['decision']:<18} {j['reason']}")
+    if rows["versions"]:
+        typer.echo("\nparameter file versions ('calib rollback --params P --to N' restores one)")
+        typer.echo(f"  {'N':>4} {'job':>4} {'started (UTC)':<21} {'role':<9} {'sha256':<12} path")
+        for f in rows["versions"]:
+            typer.echo(f"  {f['version']:>4} {f['job_id']:>4} {f['started_utc']:<21} "
+                       f"{f['role']:<9} {f['sha256'][:12]:<12} {f['path']}")  # fmt: skip
     by_param: dict[str, list[dict]] = {}
     for e in rows["estimates"]:
         by_param.setdefault(e["param"], []).append(e)

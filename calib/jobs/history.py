@@ -229,6 +229,22 @@ class History:
         names = [d[0] for d in cur.description]
         return [dict(zip(names, r, strict=True)) for r in cur.fetchall()]
 
+    def param_files(self, version: int | None = None) -> list[dict[str, Any]]:
+        """The parameter file versions (every file a job replaced or wrote), oldest first.
+
+        A version's number is its row id; ``content`` is the file's text.
+        """
+        q = (
+            "SELECT f.id AS version, f.job_id, j.started_utc, j.decision, f.role, f.path, "
+            "f.sha256, f.content FROM param_files f JOIN jobs j ON j.id = f.job_id"
+        )
+        args: tuple[int, ...] = ()
+        if version is not None:
+            q, args = q + " WHERE f.id = ?", (version,)
+        cur = self.conn.execute(q + " ORDER BY f.id", args)
+        names = [d[0] for d in cur.description]
+        return [dict(zip(names, r, strict=True)) for r in cur.fetchall()]
+
     # ------------------------------------------------------------------ write
     def record(self, job: JobRecord) -> int:
         """Write one job and everything it decided in one transaction; returns its id."""
