@@ -11,7 +11,7 @@ import typer
 from calib.cli.inspect import EXIT_BAD_INPUT
 from calib.cli.jsonout import dumps
 from calib.cli.logopts import TimeOpt, mapping_for
-from calib.cli.progress import progress_bar
+from calib.cli.progress import progress_bar, step
 from calib.cli.simulate import DEFAULT_PARAMS
 from calib.estimators.api import ESTIMATORS
 from calib.estimators.parameters import prior_std
@@ -106,7 +106,13 @@ def calibrate_command(
     ] = None,
     time: TimeOpt = None,
 ) -> None:
-    """Estimate, validate in closed loop, and write an updated parameter file."""
+    """Estimate, validate in closed loop, and write an updated parameter file.
+
+    Exit codes: 0 validated and written (or nothing identified: nothing changed);
+    1 validation failed (nothing written), or written with --force although it
+    failed; 2 bad input (logs, parameter file, mapping, option), or the output or
+    the report could not be written.
+    """
     if estimator not in ESTIMATORS:
         typer.echo(f"error: --estimator must be one of {', '.join(ESTIMATORS)}", err=True)
         raise typer.Exit(EXIT_BAD_INPUT)
@@ -124,7 +130,7 @@ def calibrate_command(
     except OSError as exc:  # the output could not be written: the old file stands
         typer.echo(f"error: {out}: cannot write ({exc})", err=True)
         raise typer.Exit(EXIT_BAD_INPUT) from None
-    report_failed = report is not None and not _write_report(r, report)
+    report_failed = report is not None and not _write_report(r, report, quiet=quiet)
     if as_json:
         typer.echo(dumps(r.as_dict()))
     else:
@@ -140,12 +146,14 @@ def calibrate_command(
         raise typer.Exit(EXIT_BAD_INPUT)
 
 
-def _write_report(r: CalibrationResult, path: Path, db: Path | None = None) -> bool:
+def _write_report(r: CalibrationResult, path: Path, db: Path | None = None,
+                  quiet: bool = False) -> bool:  # fmt: skip
     """Write the report; a failure is one line on stderr (the parameter file stands)."""
     from calib.report import ReportInputError, write_calibration_report
 
     try:
-        write_calibration_report(r, path, db=db)
+        with progress_bar(quiet) as bar, step(bar, "writing the report"):
+            write_calibration_report(r, path, db=db)
     except (ReportInputError, OSError) as exc:
         typer.echo(f"error: report not written: {exc}", err=True)
         return False
@@ -172,17 +180,18 @@ def validate_command(
     as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
     seed: Annotated[int, typer.Option(help="seed of draws and sensor noise")] = 0,
     quiet: Annotated[bool, typer.Option("--quiet", help="no progress bars")] = False,
+    time: TimeOpt = None,
 ) -> None:
     """Validate a parameter file: the data gate on the logs, and the closed loop (see calibrate).
 
-    Exit 1 when the file's plant does not explain the logs (the data gate) or a
-    closed-loop criterion fails.
+    Exit codes: 0 passed; 1 the file's plant does not explain the logs (the data
+    gate) or a closed-loop criterion fails; 2 bad input.
     """
     try:
         pf = load_params(params, node=None)
         truth = load_params(plant, node=None).plant if plant is not None else pf.plant
         cur = load_params(current, node=None) if current is not None else None
-        loaded = load_runs(log or [], map)
+        loaded = load_runs(log or [], mapping_for(map, time))
     except (ParameterFileError, LogError) as exc:
         bad_input(exc)
     if loaded.skipped:

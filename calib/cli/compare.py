@@ -10,6 +10,7 @@ import typer
 
 from calib.cli.calibrate import EXIT_VALIDATION_FAILED, bad_input
 from calib.cli.jsonout import dumps
+from calib.cli.logopts import TimeOpt, mapping_for
 from calib.io.errors import LogError
 from calib.io.load import load_runs
 from calib.model.params import ParameterFileError, load_params
@@ -26,14 +27,15 @@ def compare_command(
     as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
     plot: Annotated[Path | None, typer.Option("--plot", help="write a PNG of the figures")] = None,
     all_regimes: Annotated[bool, typer.Option("--all", help="list untested regimes too")] = False,
+    time: TimeOpt = None,
 ) -> None:
     """Does each file's plant explain the logs? The data gate's figures per file and log.
 
-    Exit 0 when every file passes the gate on every log, 1 when one does not.
+    Exit codes: 0 every file passes the gate on every log; 1 one does not; 2 bad input.
     """
     try:
         files = [(str(p), load_params(p, node=None).plant) for p in params]
-        loaded = load_runs(logs, map)
+        loaded = load_runs(logs, mapping_for(map, time))
     except (ParameterFileError, LogError) as exc:
         bad_input(exc)
     if loaded.skipped:

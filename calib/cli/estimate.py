@@ -10,6 +10,7 @@ import typer
 from calib.cli.inspect import EXIT_BAD_INPUT, EXIT_SOME_SKIPPED
 from calib.cli.jsonout import dumps
 from calib.cli.logopts import TimeOpt
+from calib.cli.progress import progress_bar, step
 from calib.cli.simulate import DEFAULT_PARAMS
 from calib.estimators.api import ESTIMATORS, estimate
 from calib.estimators.parameters import prior_std
@@ -40,28 +41,35 @@ def estimate_command(
     estimator: Annotated[str, typer.Option(help="ls, ekf, both or oe")] = "ls",
     as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
     time: TimeOpt = None,
+    quiet: Annotated[bool, typer.Option("--quiet", help="no progress bars")] = False,
 ) -> None:
-    """Estimate friction, inertia and damping with std, identified flags and diagnostics."""
+    """Estimate friction, inertia and damping with std, identified flags and diagnostics.
+
+    Exit codes: 0 estimated from every log; 3 some logs were skipped (estimated from
+    the rest); 2 bad input (no readable log, a bad prior, mapping or option).
+    """
     if estimator not in ESTIMATORS:
         typer.echo(f"error: --estimator must be one of {', '.join(ESTIMATORS)}", err=True)
         raise typer.Exit(EXIT_BAD_INPUT)
-    try:
-        prior_file = load_params(prior, node=None)
-        plant = prior_file.plant
-        loaded = load_runs(logs, with_time(map, time))
-    except (ParameterFileError, LogError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(EXIT_BAD_INPUT) from None
-    for skipped in loaded.skipped:
-        typer.echo(f"skipped: {skipped}", err=True)
-    if not loaded.runs:
-        raise typer.Exit(EXIT_BAD_INPUT)
-    try:
-        std0 = prior_std(prior_file)
-        result = estimate(loaded.runs, plant, estimator, std0)
-    except ValueError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(EXIT_BAD_INPUT) from None
+    with progress_bar(quiet) as bar:
+        try:
+            prior_file = load_params(prior, node=None)
+            plant = prior_file.plant
+            loaded = load_runs(logs, with_time(map, time), bar)
+        except (ParameterFileError, LogError) as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(EXIT_BAD_INPUT) from None
+        for skipped in loaded.skipped:
+            typer.echo(f"skipped: {skipped}", err=True)
+        if not loaded.runs:
+            raise typer.Exit(EXIT_BAD_INPUT)
+        try:
+            std0 = prior_std(prior_file)
+            with step(bar, f"estimating ({estimator})"):
+                result = estimate(loaded.runs, plant, estimator, std0)
+        except ValueError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(EXIT_BAD_INPUT) from None
     if as_json:
         typer.echo(dumps(result))
     else:

@@ -59,7 +59,8 @@ def inspect_command(
 ) -> None:
     """Channels, rates, duration, gaps, motion and uses of each log. Run it on a new log first.
 
-    Exit code 0 if every log was read, 3 if some were skipped, 2 if none could be.
+    Exit codes: 0 every log was read; 3 some were skipped; 2 bad input: none could
+    be read, or a bad mapping.
     """
     try:
         result = inspect_logs(logs, with_time(map, time))

@@ -18,7 +18,8 @@ from calib.cli.report import report_command
 from calib.cli.rollback import rollback_command
 from calib.cli.simulate import simulate_command
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__)
+# plain click help: flags shown as flags (`--json`, not `--json <bool>`)
+app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__, rich_markup_mode=None)
 app.command("inspect")(inspect_command)
 app.command("simulate")(simulate_command)
 app.command("estimate")(estimate_command)
@@ -45,5 +46,8 @@ def _root(
         typer.Option("--version", callback=_version, is_eager=True, help="print the version"),
     ] = False,
 ) -> None:
-    """dualworm-calib: recalibration of a dual-worm joint's controller parameters."""
+    """dualworm-calib: recalibration of a dual-worm joint's controller parameters.
+
+    Each command's --help lists its exit codes (2 is always bad input).
+    """
     one_line_warnings()

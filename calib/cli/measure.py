@@ -9,6 +9,7 @@ from typing import Annotated, Any, NoReturn
 import typer
 
 from calib.cli.inspect import EXIT_BAD_INPUT
+from calib.cli.logopts import TimeOpt, mapping_for
 from calib.io import read_run
 from calib.io.errors import LogError
 from calib.measure.backlash import WORMS, BacklashResult, measure_backlash
@@ -17,6 +18,7 @@ from calib.model.params import ParameterFileError, PlantParams, load_params
 
 measure_app = typer.Typer(
     add_completion=False,
+    rich_markup_mode=None,
     no_args_is_help=True,
     help="Backlash (reversal test) and end-float / link flexibility (static test) from logs.",
 )
@@ -112,16 +114,17 @@ def backlash_command(
     params: ParamsOpt = None,
     worm: Annotated[str | None, typer.Option("--worm", help="alpha or beta (default: all)")] = None,
     as_json: JsonOpt = False,
+    time: TimeOpt = None,
 ) -> None:
     """Lost motion b (play-operator fit), ISO 230-2 reversal value and repeatability.
 
     From a reversal test or a motion log with worm encoders (phi_alpha/phi_beta).
-    Exit code 0, or 2 with one line on stderr for bad input.
+    Exit codes: 0 measured; 2 bad input (one line on stderr).
     """
     if worm is not None and worm not in WORMS:
         _fail(f"--worm: must be alpha or beta (got {worm!r})")
     try:
-        result = measure_backlash(read_run(log, map), _plant(params), worm)
+        result = measure_backlash(read_run(log, mapping_for(map, time)), _plant(params), worm)
     except (LogError, ParameterFileError) as exc:
         _fail(exc)
     if as_json:
@@ -137,18 +140,21 @@ def static_command(
     map: MapOpt = None,
     params: ParamsOpt = None,
     as_json: JsonOpt = False,
+    time: TimeOpt = None,
 ) -> None:
     """End-float compliance and play, link/shaft flexibility from a static deflection test.
 
     A step test (force plateaus) or a slow continuous ramp (0 -> +F -> 0 -> -F -> 0),
-    detected from f_tip. Needs f_tip, d_tip and d_axial or theta. Exit code 0, or 2
-    with one line on stderr for bad input (also a force that is neither).
+    detected from f_tip. Needs f_tip, d_tip and d_axial or theta.
+
+    Exit codes: 0 measured; 2 bad input, one line on stderr (also a force record
+    that is neither a step test nor a ramp).
     """
     if lever is not None and not lever > 0.0:
         _fail(f"--lever: must be > 0 m (got {lever!r})")
     try:
         plant = _plant(params)
-        run = read_run(log, map)
+        run = read_run(log, mapping_for(map, time))
         r_theta = plant.r_theta if plant is not None else None
         result = measure_static(run, lever, r_theta)
     except (LogError, ParameterFileError) as exc:

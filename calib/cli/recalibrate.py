@@ -57,7 +57,7 @@ def recalibrate_command(
     if report is not None and r.calibration is not None and r.calibration.validation:
         from calib.cli.calibrate import _write_report
 
-        _write_report(r.calibration, report, db=db)
+        _write_report(r.calibration, report, db=db, quiet=quiet)
     if as_json:
         typer.echo(dumps(r.as_dict()))
     else:
@@ -91,7 +91,7 @@ def history_command(
     Updates are marked with '*'. Each version (a file a job replaced or wrote) has a
     number N for 'calib rollback --to N'.
 
-    Exit codes: 0 listed; 2 no such database, or not one of this tool's.
+    Exit codes: 0 listed; 2 bad input: no such database, or not one of this tool's.
     """
     if not db.exists():
         typer.echo(f"error: {db}: no such history database", err=True)

@@ -8,6 +8,7 @@ from typing import Annotated
 
 import typer
 
+from calib.cli.logopts import TimeOpt, mapping_for
 from calib.io import write_run
 from calib.io.errors import LogError
 from calib.model.params import ParameterFileError, load_params
@@ -69,11 +70,25 @@ def simulate_command(
     map: Annotated[
         Path | None, typer.Option("--map", help="mapping file of a replayed log")
     ] = None,
+    time: TimeOpt = None,
 ) -> None:
-    """Run the closed-loop simulator and write a log (docs/data.md) with the plant as truth."""
+    """Run the closed-loop simulator and write a log (docs/data.md) with the plant as truth.
+
+    Exit codes: 0 written; 2 bad input (a parameter file, profile, replayed log or
+    option), or the log could not be written.
+    """
     try:
         err, duration = run_simulation(
-            plant, controller, profile, duration, out, single_worm, backlash, seed, format, map
+            plant,
+            controller,
+            profile,
+            duration,
+            out,
+            single_worm,
+            backlash,
+            seed,
+            format,
+            mapping_for(map, time),
         )
     except (ParameterFileError, LogError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
