@@ -26,6 +26,13 @@ from pathlib import Path
 from typing import Any
 
 SCHEMA_VERSION = 1
+#: ``PRAGMA application_id`` of this tool's databases ("DWC1"): another
+#: application's SQLite file is refused, never taken over
+APPLICATION_ID = 0x44574331
+#: the tables of schema 1: a file with exactly these and no application id was
+#: written by a version of this tool from before the id
+OUR_TABLES = frozenset({"jobs", "logs", "estimates", "trajectories", "validations",
+                        "param_files"})  # fmt: skip
 
 _MIGRATIONS = {
     1: """
@@ -88,6 +95,17 @@ _MIGRATIONS = {
 }
 
 
+def safe_text(text: str | None) -> str | None:
+    """``text`` with undecodable file-name bytes as ``\\xNN`` (SQLite takes UTF-8 only).
+
+    A file name that is not UTF-8 reaches Python with surrogate escapes, which
+    SQLite refuses (fuzz audit R6); the log is still processed and named.
+    """
+    if text is None:
+        return None
+    return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+
+
 class HistoryError(RuntimeError):
     """The database cannot be used (newer schema, not a database). One line."""
 
@@ -119,13 +137,23 @@ class History:
         self.db: sqlite3.Connection | None = None
 
     def __enter__(self) -> History:
+        """Open, check and migrate the database; :class:`HistoryError` if it is unusable.
+
+        Before anything is written to it (WAL mode, the schema) the file must pass
+        ``PRAGMA quick_check`` and be ours or empty; then one write (the application
+        id) proves it writable, so a job never replaces the parameter file only to
+        fail at recording it (fuzz audit R1-R3).
+        """
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
             self.db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
+            self._check_ours()
             self.db.execute("PRAGMA journal_mode=WAL")
             self.db.execute("PRAGMA synchronous=FULL")
             self.db.execute("PRAGMA foreign_keys=ON")
             self._migrate()
+            with self.transaction() as c:  # the write probe
+                c.execute(f"PRAGMA application_id = {APPLICATION_ID}")
         except sqlite3.DatabaseError as exc:
             self.__exit__()
             raise HistoryError(f"{self.path}: not a usable history database ({exc})") from None
@@ -156,6 +184,30 @@ class History:
             raise
         c.execute("COMMIT")
 
+    def _check_ours(self) -> None:
+        """Refuse a damaged file or another application's (reads only: left as it was)."""
+        c = self.conn
+        try:
+            check = [r[0] for r in c.execute("PRAGMA quick_check").fetchall()]
+        except sqlite3.DatabaseError as exc:
+            if "not a database" in str(exc):
+                raise
+            check = [str(exc)]
+        if check != ["ok"]:
+            raise HistoryError(f"{self.path}: damaged database (PRAGMA quick_check: {check[0]})")
+        app = c.execute("PRAGMA application_id").fetchone()[0]
+        if app == APPLICATION_ID:
+            return
+        tables = {r[0] for r in c.execute("SELECT name FROM sqlite_master WHERE type = 'table'")
+                  if not r[0].startswith("sqlite_")}  # fmt: skip
+        version = c.execute("PRAGMA user_version").fetchone()[0]
+        if app == 0 and (not tables or (tables == OUR_TABLES and version >= 1)):
+            return  # new or empty, or ours from before the application id
+        raise HistoryError(
+            f"{self.path}: not a dualworm-calib history database (application_id {app:#x}, "
+            f"user_version {version}, {len(tables)} other tables); left unchanged"
+        )
+
     def _migrate(self) -> None:
         version = self.conn.execute("PRAGMA user_version").fetchone()[0]
         if version > SCHEMA_VERSION:
@@ -185,7 +237,7 @@ class History:
         row = self.conn.execute(
             "SELECT job_id, sha256, path FROM param_files WHERE role = 'written' "
             "AND path = ? ORDER BY id DESC LIMIT 1",
-            (params_path,),
+            (safe_text(params_path),),
         ).fetchone()
         return None if row is None else {"job_id": row[0], "sha256": row[1], "path": row[2]}
 
@@ -252,14 +304,15 @@ class History:
             cur = c.execute(
                 "INSERT INTO jobs (started_utc, finished_utc, params_path, params_sha256, "
                 "decision, reason, exit_code, tool_version) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-                (job.started_utc, job.finished_utc, job.params_path, job.params_sha256,
-                 job.decision, job.reason, job.exit_code, job.tool_version),
+                (job.started_utc, job.finished_utc, safe_text(job.params_path),
+                 job.params_sha256, job.decision, safe_text(job.reason), job.exit_code,
+                 job.tool_version),
             )  # fmt: skip
             jid = int(cur.lastrowid)
             c.executemany(
                 "INSERT INTO logs (sha256, path, job_id, status, error, duration_s, "
                 "max_tracking_error_rad) VALUES (?, ?, ?, ?, ?, ?, ?)",
-                [(g["sha256"], g["path"], jid, g["status"], g.get("error"),
+                [(g["sha256"], safe_text(g["path"]), jid, g["status"], safe_text(g.get("error")),
                   g.get("duration_s"), g.get("max_tracking_error_rad")) for g in job.logs],
             )  # fmt: skip
             c.executemany(
@@ -288,6 +341,7 @@ class History:
             c.executemany(
                 "INSERT INTO param_files (job_id, role, path, sha256, content) "
                 "VALUES (?, ?, ?, ?, ?)",
-                [(jid, f["role"], f["path"], f["sha256"], f["content"]) for f in job.param_files],
+                [(jid, f["role"], safe_text(f["path"]), f["sha256"], f["content"])
+                 for f in job.param_files],
             )  # fmt: skip
         return jid

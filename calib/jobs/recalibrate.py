@@ -199,7 +199,9 @@ def _job(logs_dir, params, db, mapping, min_change, tracking_threshold, estimato
         for p in candidates:  # a folder that is not a readable bag is skipped and said
             try:
                 digests[p] = log_sha256(p)
-            except LogError as exc:
+            except (LogError, OSError) as exc:
+                if not isinstance(exc, LogError):
+                    exc = LogError(p, "file", f"unreadable ({exc.strerror or exc})")
                 unhashable.append({"file": str(p), "error": str(exc)})
         seen = history.known(list(digests.values()))
         # one log per digest (the same bytes under two names are one log)
