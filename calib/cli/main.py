@@ -10,6 +10,7 @@ from calib import __version__
 from calib.cli.calibrate import calibrate_command, validate_command
 from calib.cli.compare import compare_command
 from calib.cli.estimate import estimate_command
+from calib.cli.fleet import fleet_command
 from calib.cli.inspect import inspect_command
 from calib.cli.logopts import one_line_warnings
 from calib.cli.measure import measure_app
@@ -29,6 +30,7 @@ app.command("compare")(compare_command)
 app.command("recalibrate")(recalibrate_command)
 app.command("history")(history_command)
 app.command("rollback")(rollback_command)
+app.command("fleet")(fleet_command)
 app.command("report")(report_command)
 app.add_typer(measure_app, name="measure")
 

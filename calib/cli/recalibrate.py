@@ -10,13 +10,9 @@ import typer
 from calib.cli.jsonout import dumps
 from calib.cli.logopts import TimeOpt, mapping_for
 from calib.cli.progress import progress_bar
-from calib.jobs.history import History, HistoryError
+from calib.jobs.history import History, HistoryError, default_db
 from calib.jobs.recalibrate import EXIT_BAD_CONFIG, recalibrate
 from calib.validation.criteria import PAPER_ERROR
-
-
-def default_db(params: Path) -> Path:
-    return params.with_name(params.name.split(".")[0] + ".history.sqlite")
 
 
 def recalibrate_command(

@@ -95,6 +95,12 @@ _MIGRATIONS = {
 }
 
 
+def default_db(params: str | Path) -> Path:
+    """The history database of a parameter file when none is given: ``NAME.history.sqlite``."""
+    params = Path(params)
+    return params.with_name(params.name.split(".")[0] + ".history.sqlite")
+
+
 def safe_text(text: str | None) -> str | None:
     """``text`` with undecodable file-name bytes as ``\\xNN`` (SQLite takes UTF-8 only).
 
