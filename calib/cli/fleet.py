@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
+from calib.cli.jobopts import DrawsOpt, EstimatorOpt, JsonOpt, MinChangeOpt, SeedOpt, TrackingOpt
 from calib.cli.jsonout import dumps
 from calib.jobs.fleet import EXIT_BAD_MANIFEST, FleetError, JobOptions, load_manifest, run_fleet
 from calib.report.fleet import write_fleet_index
@@ -29,16 +30,12 @@ def fleet_command(
     report: Annotated[
         Path | None, typer.Option(help="folder: each joint's HTML report and index.html")
     ] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
-    min_change: Annotated[
-        float, typer.Option(help="update when a parameter moved by more std than this")
-    ] = 3.0,
-    tracking_threshold: Annotated[
-        float, typer.Option(help="update when logged max |theta_d - theta| exceeds this, rad")
-    ] = PAPER_ERROR,
-    estimator: Annotated[str, typer.Option(help="ls, ekf or both")] = "ls",
-    draws: Annotated[int, typer.Option(help="validation plants drawn")] = 20,
-    seed: Annotated[int, typer.Option(help="seed of draws and sensor noise")] = 0,
+    as_json: JsonOpt = False,
+    min_change: MinChangeOpt = 3.0,
+    tracking_threshold: TrackingOpt = PAPER_ERROR,
+    estimator: EstimatorOpt = "ls",
+    draws: DrawsOpt = 20,
+    seed: SeedOpt = 0,
     quiet: Annotated[bool, typer.Option("--quiet", help="no live count on stderr")] = False,
 ) -> None:
     """Recalibrate every joint of a fleet, one job per joint, on a Dask cluster.

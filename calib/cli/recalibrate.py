@@ -7,6 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
+from calib.cli.jobopts import DrawsOpt, EstimatorOpt, JsonOpt, MinChangeOpt, SeedOpt, TrackingOpt
 from calib.cli.jsonout import dumps
 from calib.cli.logopts import TimeOpt, mapping_for
 from calib.cli.progress import progress_bar
@@ -22,17 +23,13 @@ def recalibrate_command(
         Path | None, typer.Option(help="history database (default: beside --params)")
     ] = None,
     map: Annotated[Path | None, typer.Option("--map", help="mapping file (YAML)")] = None,
-    min_change: Annotated[
-        float, typer.Option(help="update when a parameter moved by more std than this")
-    ] = 3.0,
-    tracking_threshold: Annotated[
-        float, typer.Option(help="update when logged max |theta_d - theta| exceeds this, rad")
-    ] = PAPER_ERROR,
-    estimator: Annotated[str, typer.Option(help="ls, ekf or both")] = "ls",
-    draws: Annotated[int, typer.Option(help="validation plants drawn")] = 20,
+    min_change: MinChangeOpt = 3.0,
+    tracking_threshold: TrackingOpt = PAPER_ERROR,
+    estimator: EstimatorOpt = "ls",
+    draws: DrawsOpt = 20,
     report: Annotated[Path | None, typer.Option(help="write a report here")] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
-    seed: Annotated[int, typer.Option(help="seed of draws and sensor noise")] = 0,
+    as_json: JsonOpt = False,
+    seed: SeedOpt = 0,
     quiet: Annotated[bool, typer.Option("--quiet", help="no progress bars")] = False,
     node: Annotated[
         str | None, typer.Option(help="node of --params to recalibrate (default: its only one)")
@@ -80,7 +77,7 @@ def history_rows(db: Path, param: str | None = None) -> dict[str, Any]:
 def history_command(
     db: Annotated[Path, typer.Option(help="history database")],
     param: Annotated[str | None, typer.Option(help="only this parameter")] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Past recalibration jobs, parameter file versions and estimates per parameter.
 

@@ -1,0 +1,18 @@
+"""Options shared by the scheduled job's commands (``recalibrate``, ``fleet``)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+MinChangeOpt = Annotated[
+    float, typer.Option(help="update when a parameter moved by more std than this")
+]
+TrackingOpt = Annotated[
+    float, typer.Option(help="update when logged max |theta_d - theta| exceeds this, rad")
+]
+EstimatorOpt = Annotated[str, typer.Option(help="ls, ekf or both")]
+DrawsOpt = Annotated[int, typer.Option(help="validation plants drawn")]
+SeedOpt = Annotated[int, typer.Option(help="seed of draws and sensor noise")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="one JSON object on stdout")]
