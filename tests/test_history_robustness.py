@@ -1,5 +1,5 @@
 """The scheduled job's database checked before anything is written (fuzz audit
-R1-R3, R6; ../shared/audits/fuzz.md): a read-only, foreign or damaged database is
+R1-R3, R6 of the robustness audit, issue 16): a read-only, foreign or damaged database is
 refused with one line and exit 2, and neither it nor the parameter file changes."""
 
 from __future__ import annotations
