@@ -482,3 +482,29 @@ def test_created_is_utc_for_any_aware_now(tmp_path):
     now = datetime(2027, 3, 4, 5, 6, 7, tzinfo=timezone(timedelta(hours=2)))
     r = calibrate([EQ21], tmp_path / "new.yaml", TABLE1, draws=3, now=now)
     assert r.candidate.calibration["created"] == "2027-03-04T03:06:07Z"  # 05:06 at +02:00
+
+
+def test_the_file_holds_the_estimates_covariance_and_validate_draws_from_it(lib_run):
+    """Issue 17 item 2: calibrate drew its validation plants from the full covariance
+    and the file kept only the std, so ``calib validate FILE`` drew from a diagonal."""
+    import numpy as np
+
+    from calib.model.covariance import file_covariance
+
+    r = lib_run["r"]
+    pf = load_params(lib_run["out"])
+    raw = pf.calibration["covariance"]
+    names = raw["names"]
+    assert names and set(names) <= set(pf.calibration["std"])
+    assert len(raw["values"]) == len(names) * (len(names) + 1) // 2
+    cov, order = file_covariance(pf)
+    assert order[: len(names)] == names
+    # the estimate's own covariance, over the identified values the file holds
+    est_names = list(r.estimates["cov_names"])
+    ix = [est_names.index(n) for n in names]
+    want = np.asarray(r.estimates["cov"])[np.ix_(ix, ix)]
+    np.testing.assert_allclose(cov[: len(names), : len(names)], want, rtol=1e-12)
+    np.testing.assert_allclose(np.sqrt(np.diag(cov))[: len(names)],
+                               [pf.calibration["std"][n] for n in names], rtol=1e-9)  # fmt: skip
+    off = cov[: len(names), : len(names)] - np.diag(np.diag(cov[: len(names), : len(names)]))
+    assert np.abs(off).max() > 0  # the correlations the std alone loses

@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Any, NoReturn
 
-import numpy as np
 import typer
 
 from calib.cli.inspect import EXIT_BAD_INPUT
@@ -18,6 +17,7 @@ from calib.estimators.parameters import prior_std
 from calib.io.errors import LogError
 from calib.io.load import load_runs
 from calib.jobs.calibrate import CalibrationInputError, CalibrationResult, calibrate
+from calib.model.covariance import file_covariance
 from calib.model.params import ParameterFileError, load_params
 from calib.validation.closed_loop import ValidationResult, validate, with_gate
 from calib.validation.data_gate import data_gate, figures_text, has_user
@@ -160,14 +160,6 @@ def _write_report(r: CalibrationResult, path: Path, db: Path | None = None,
     return True
 
 
-def _diag_cov(pf, names: list[str]) -> tuple[np.ndarray | None, list[str]]:
-    std = (pf.calibration or {}).get("std") or {}
-    keep = [n for n in names if n in std and std[n] is not None]
-    if not keep:
-        return None, []
-    return np.diag([float(std[n]) ** 2 for n in keep]), keep
-
-
 def validate_command(
     params: Annotated[Path, typer.Argument(help="parameter file to validate")],
     plant: Annotated[Path | None, typer.Option(help="true plant to simulate")] = None,
@@ -199,9 +191,13 @@ def validate_command(
     if draws < 1:
         typer.echo("error: --draws must be >= 1", err=True)
         raise typer.Exit(EXIT_BAD_INPUT)
-    # without a truth file, the plant is drawn from the file's own calibration.std, and
-    # what it has no std for (never identified) from its prior std (20 %, 50 % epsilon)
-    cov, names = (None, []) if plant is not None else _diag_cov(pf, list(pf.plant.as_dict()))
+    # without a truth file, the plant is drawn from the file's own covariance (else its
+    # std), as calibrate drew it; what it has no std for (never identified) from its
+    # prior std (20 %, 50 % epsilon)
+    try:
+        cov, names = (None, []) if plant is not None else file_covariance(pf)
+    except ValueError as exc:
+        bad_input(f"{params}: {exc}")
     frozen = ({} if plant is not None else
               {n: sd for n, sd in prior_std(pf).items() if n not in names})  # fmt: skip
     with progress_bar(quiet) as bar:

@@ -32,6 +32,7 @@ from calib.io.errors import LogError
 from calib.io.load import load_runs
 from calib.io.mapping import Mapping, load_mapping
 from calib.io.run import Run
+from calib.model.covariance import pack
 from calib.model.params import ParameterFile, dump_params, load_params
 from calib.validation.closed_loop import ValidationResult, validate, with_gate
 from calib.validation.data_gate import data_gate, has_user, split_runs
@@ -260,6 +261,10 @@ def validate_proposal(result: CalibrationResult, runs: Sequence[Run], paths: Seq
     }
     if not calibration["updated"]:  # docs/data.md's ROS 2 rules: no empty sequence
         del calibration["updated"]
+    kept = [n for n in names if n in result.std]  # the identified values the file holds
+    if cov is not None and kept:
+        ix = [names.index(n) for n in kept]
+        calibration["covariance"] = pack(cov[np.ix_(ix, ix)], kept)
     for kind, m in result.measurements.items():
         calibration[f"{kind}_log"] = m["log"]
         calibration[f"{kind}_log_sha256"] = log_sha256(m["log"])
