@@ -37,8 +37,8 @@ COMMANDS = _commands()
 
 def test_every_command_is_found():
     names = {" ".join(c) for c in COMMANDS}
-    assert {"calibrate", "estimate", "recalibrate", "rollback", "measure static"} <= names
-    assert len(names) == 12
+    assert {"calibrate", "estimate", "recalibrate", "rollback", "fleet", "measure static"} <= names
+    assert len(names) == 13
 
 
 @pytest.mark.parametrize("cmd", COMMANDS, ids=[" ".join(c) for c in COMMANDS])

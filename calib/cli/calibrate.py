@@ -7,13 +7,13 @@ from typing import Annotated, Any, NoReturn
 
 import typer
 
-from calib.cli.inspect import EXIT_BAD_INPUT
 from calib.cli.jsonout import dumps
 from calib.cli.logopts import TimeOpt, mapping_for
 from calib.cli.progress import progress_bar, step
 from calib.cli.simulate import DEFAULT_PARAMS
 from calib.estimators.api import ESTIMATORS
 from calib.estimators.parameters import prior_std
+from calib.exitcodes import EXIT_BAD_INPUT, EXIT_VALIDATION_FAILED
 from calib.io.errors import LogError
 from calib.io.load import load_runs
 from calib.jobs.calibrate import CalibrationInputError, CalibrationResult, calibrate
@@ -21,8 +21,6 @@ from calib.model.covariance import file_covariance
 from calib.model.params import ParameterFileError, load_params
 from calib.validation.closed_loop import ValidationResult, validate, with_gate
 from calib.validation.data_gate import data_gate, figures_text, has_user
-
-EXIT_VALIDATION_FAILED = 1
 
 
 def bad_input(message: object) -> NoReturn:

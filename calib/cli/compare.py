@@ -8,9 +8,10 @@ from typing import Annotated
 
 import typer
 
-from calib.cli.calibrate import EXIT_VALIDATION_FAILED, bad_input
+from calib.cli.calibrate import bad_input
 from calib.cli.jsonout import dumps
 from calib.cli.logopts import TimeOpt, mapping_for
+from calib.exitcodes import EXIT_VALIDATION_FAILED
 from calib.io.errors import LogError
 from calib.io.load import load_runs
 from calib.model.params import ParameterFileError, load_params

@@ -7,13 +7,13 @@ from typing import Annotated, Any
 
 import typer
 
-from calib.cli.inspect import EXIT_BAD_INPUT, EXIT_SOME_SKIPPED
 from calib.cli.jsonout import dumps
 from calib.cli.logopts import TimeOpt
 from calib.cli.progress import progress_bar, step
 from calib.cli.simulate import DEFAULT_PARAMS
 from calib.estimators.api import ESTIMATORS, estimate
 from calib.estimators.parameters import prior_std
+from calib.exitcodes import EXIT_BAD_INPUT, EXIT_SOME_SKIPPED
 from calib.io.errors import LogError
 from calib.io.load import load_runs
 from calib.io.mapping import with_time

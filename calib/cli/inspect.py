@@ -9,13 +9,13 @@ import typer
 
 from calib.cli.jsonout import dumps
 from calib.cli.logopts import TimeOpt
+from calib.exitcodes import EXIT_BAD_INPUT, EXIT_SOME_SKIPPED
 from calib.io.errors import LogError
 from calib.io.load import load_runs
 from calib.io.mapping import Mapping, with_time
 from calib.io.summary import summarize
 
 #: exit codes shared by the commands that read logs
-EXIT_OK, EXIT_BAD_INPUT, EXIT_SOME_SKIPPED = 0, 2, 3
 
 
 def inspect_logs(paths: list[Path], mapping: Path | Mapping | None = None) -> dict[str, Any]:

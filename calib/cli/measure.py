@@ -8,8 +8,8 @@ from typing import Annotated, Any, NoReturn
 
 import typer
 
-from calib.cli.inspect import EXIT_BAD_INPUT
 from calib.cli.logopts import TimeOpt, mapping_for
+from calib.exitcodes import EXIT_BAD_INPUT
 from calib.io import read_run
 from calib.io.errors import LogError
 from calib.measure.backlash import WORMS, BacklashResult, measure_backlash

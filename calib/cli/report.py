@@ -7,9 +7,9 @@ from typing import Annotated
 
 import typer
 
-from calib.cli.inspect import EXIT_BAD_INPUT
 from calib.cli.logopts import TimeOpt, mapping_for
 from calib.cli.progress import progress_bar, step
+from calib.exitcodes import EXIT_BAD_INPUT
 from calib.report import ReportInputError, build_report, format_of, write_report
 
 

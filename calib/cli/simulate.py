@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 
 from calib.cli.logopts import TimeOpt, mapping_for
+from calib.exitcodes import EXIT_BAD_INPUT
 from calib.io import write_run
 from calib.io.errors import LogError
 from calib.model.params import ParameterFileError, load_params
@@ -92,8 +93,8 @@ def simulate_command(
         )
     except (ParameterFileError, LogError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
+        raise typer.Exit(EXIT_BAD_INPUT) from None
     except OSError as exc:
         typer.echo(f"error: {exc.filename or out}: file: {exc.strerror}", err=True)
-        raise typer.Exit(2) from None
+        raise typer.Exit(EXIT_BAD_INPUT) from None
     typer.echo(f"wrote {out} ({duration:g} s); max tracking error {err:.3e} rad", err=True)

@@ -31,6 +31,7 @@ import numpy as np
 
 from calib import __version__
 from calib.estimators.least_squares import LeastSquaresEstimator
+from calib.exitcodes import EXIT_BAD_CONFIG, EXIT_LOCKED, EXIT_OK, EXIT_VALIDATION_FAILED
 from calib.io import find_logs, log_sha256, read_run
 from calib.io.errors import LogError
 from calib.io.mapping import Mapping
@@ -48,7 +49,6 @@ from calib.jobs.history import History, JobRecord
 from calib.jobs.lock import job_lock
 from calib.validation.criteria import PAPER_ERROR
 
-EXIT_OK, EXIT_VALIDATION_FAILED, EXIT_BAD_CONFIG, EXIT_LOCKED = 0, 1, 2, 3
 TRAJECTORY_POINTS = 200  # EKF trajectory points kept per log and parameter
 
 Progress = Callable[[str, int, int], None]
