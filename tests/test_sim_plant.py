@@ -96,3 +96,26 @@ def test_breakaway_matches_eq11_and_eq13():
         assert tb[k - 2] <= thr + 1e-12, "moved before (13) allowed it"
         assert tb[k - 1] >= thr - 1e-12, "did not move although (13) holds"
         assert res.truth["theta_dot_true"].iloc[k + 10] > 0.0  # clockwise
+
+
+def test_the_kernels_plant_indices_follow_plantparams_field_order():
+    """Issue 17 item 5: the flat vector's indices must match PlantParams' fields; a new
+    field inserted anywhere but at the end would shift every later parameter silently."""
+    from calib.model.params import PLANT_KEYS
+    from calib.sim import kernel as kn
+    from calib.sim.simulate import plant_vector
+
+    index = {
+        "J_theta": kn.J_TH, "J_alpha": kn.J_A, "J_beta": kn.J_B, "C_theta": kn.C_TH,
+        "C_alpha": kn.C_A, "C_beta": kn.C_B, "r_theta": kn.R_TH, "r_alpha": kn.R_A,
+        "r_beta": kn.R_B, "gamma": kn.GAMMA, "mu_s_alpha": kn.MU_S_A, "mu_s_beta": kn.MU_S_B,
+        "mu_d_alpha": kn.MU_D_A, "mu_d_beta": kn.MU_D_B, "epsilon": kn.EPS,
+        "backlash": kn.BACKLASH, "end_float_compliance": kn.C_EF,
+        "link_compliance": kn.C_LINK,
+    }  # fmt: skip
+    assert set(index) == set(PLANT_KEYS) and len(PLANT_KEYS) == kn.N_PLANT
+    p = PlantParams()
+    values = {k: float(k0 + 1) for k0, k in enumerate(PLANT_KEYS)}  # all distinct
+    vec = plant_vector(p.with_values(**values))
+    for name, i in index.items():
+        assert vec[i] == values[name], name
