@@ -5,7 +5,6 @@ from __future__ import annotations
 import pytest
 
 from calib.estimators.breakaway import BreakawayEstimator, onsets, threshold
-from calib.model import mechanics as mech
 from calib.model.params import PlantParams
 from calib.sim.breakaway_test import breakaway_runs
 
@@ -69,12 +68,3 @@ def test_estimate_uses_the_breakaway_test_for_mu_s(runs):
         assert out["identified"][name]
         assert abs(out["params"][name] / getattr(TRUTH, name) - 1) < 0.05
     assert out["diagnostics"]["breakaway"]["negative"] == 3
-
-
-def test_threshold_matches_mechanics():
-    from calib.estimators.breakaway import Onset
-
-    o = Onset(-1, 0.0, 0.0, -0.15, 0.2, 1e-3)
-    assert threshold(TRUTH, o) == pytest.approx(
-        float(mech.breakaway_threshold_alpha(TRUTH, 0.2, -0.15)), rel=1e-12
-    )

@@ -1,4 +1,4 @@
-"""Drift-tracking EKF (work in progress, issue 4): what already holds."""
+"""Drift-tracking EKF (issue 4): it follows drifting friction, and its std is honest."""
 
 from __future__ import annotations
 

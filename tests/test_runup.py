@@ -120,11 +120,9 @@ def test_estimate_uses_the_run_ups_when_ls_cannot(runs):
 def test_run_ups_need_a_motion_log_for_the_rest_of_the_plant(runs):
     """Alone, the breakaway test leaves mu_d, J and C loose; the run-up fit holds them."""
     out = estimate(runs, PlantParams())
-    assert out["diagnostics"]["runup"] == {
-        "fitted": False,
-        "why": out["diagnostics"]["runup"]["why"],
-    }
-    assert "motion log" in out["diagnostics"]["runup"]["why"]
+    runup = out["diagnostics"]["runup"]
+    assert set(runup) == {"fitted", "why"} and runup["fitted"] is False
+    assert "motion log" in runup["why"]
     assert not out["identified"]["epsilon"]
     assert "motion log" in out["reasons"]["epsilon"]
     # mu_s still comes from the onsets, with the onset law's 4 % floor in its std
