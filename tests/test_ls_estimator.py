@@ -328,3 +328,20 @@ def test_pooled_logs_stay_within_3_std(position_source):
             assert abs(err) < 3 * out["std"][name], (name, err, out["std"][name])
         else:
             assert out["frozen_std"][name] > 0.0
+
+
+def test_hac_lags_span_the_filter_whatever_the_rate():
+    """Issue 17 item 5: the Newey-West lag count follows the run's period (4 sigma_s)."""
+    res = simulate(WORN, ParameterFile(), excitation(30.0, 2), 30.0,
+                   SimConfig(quantize=False), seed=5)  # fmt: skip
+    slow = dataclasses.replace(res.run, data=res.run.data.iloc[::2].reset_index(drop=True))
+    assert slow.period == pytest.approx(2 * res.run.period)
+    spans = []
+    for run in (res.run, slow):
+        est = LeastSquaresEstimator(min_speed=0.004, quantization_check=False,
+                                    timing_check=False, cross_validate=False)  # fmt: skip
+        d = est.fit([run], PlantParams()).diagnostics_
+        step = d["hac_lag_s"] / d["hac_lags"]  # one kept sample, s
+        assert 4 * est.sigma_s <= d["hac_lag_s"] < 4 * est.sigma_s + step
+        spans.append(d["hac_lag_s"])
+    assert spans[1] == pytest.approx(spans[0], rel=0.15)

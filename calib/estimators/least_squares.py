@@ -255,6 +255,7 @@ class LeastSquaresEstimator:
                         ("tau_u", "tau_m_alpha", "tau_m_beta", "theta_dot", "theta_ddot")),
                       single=parts[0].single)  # fmt: skip
         self._thin = float(np.max(thin))  # extra spacing of the kept samples (HAC lags)
+        self._period = float(min(r.period for r in runs))  # s, for the HAC lags
         self._stick_slip = dropped  # per run: fraction of slow samples in stick-slip
         return _Prepared(cat, float(np.median(su)), float(np.median(sm)), float(np.max(sv)),
                          float(np.max(sa)), np.concatenate(idx), np.concatenate(ts))  # fmt: skip
@@ -582,7 +583,10 @@ class LeastSquaresEstimator:
         self._tau = integrated_autocorrelation(sol.fun)
         # filtered residuals are correlated over the filter's width (and model error is
         # not white): heteroscedasticity- and autocorrelation-consistent covariance
-        lags = int(np.ceil(4 * self.sigma_s * 600.0 / (self.decimate * self._thin)))
+        # the filter's correlation length (4 sigma_s, s) in kept samples: the run's period
+        # (the shortest if they differ: more lags, the safe side), decimation and thinning
+        lags = int(np.ceil(4 * self.sigma_s / (self._period * self.decimate * self._thin)))
+        self._lags = lags
         cov = hac_covariance(sol.jac, sol.fun, lags) * dof / max(dof - 0, 1)
         return est, cov, names, mask, resid_var, sol
 
@@ -624,6 +628,9 @@ class LeastSquaresEstimator:
             "residual_rms_Nm": float(np.sqrt(np.mean(tt["residual"] ** 2))),
             "weighted_residual_var": resid_var,
             "residual_correlation_samples": float(self._tau),
+            # Newey-West lags (kept samples) and the time they span, s: 4 sigma_s or just over
+            "hac_lags": int(self._lags),
+            "hac_lag_s": float(self._lags * self._period * self.decimate * self._thin),
             "noise": {
                 "tau_u": prep.sigma_u,
                 "tau_m": prep.sigma_m,
