@@ -95,8 +95,14 @@ def quantized():
 
 @pytest.fixture(scope="module")
 def loose(quantized):
-    """The same log with the dampings kept at any std up to 25 %: the checks' refits."""
-    est = LeastSquaresEstimator(max_rel_std_of={}).fit([quantized.run_], PlantParams())
+    """The same log with the dampings kept at any std up to 25 %: the checks' refits.
+
+    Without the regressor-noise term, whose pull freezes C_beta on this log (relative
+    std 0.45): the checks below compare both dampings' timing and quantization shifts.
+    """
+    est = LeastSquaresEstimator(max_rel_std_of={}, noise_bias=False).fit(
+        [quantized.run_], PlantParams()
+    )
     est.run_ = quantized.run_
     return est
 
@@ -155,7 +161,7 @@ def test_quantization_check_adds_a_systematic_std(loose):
     q = quantized.diagnostics_["quantization"]
     assert q["applied"]
     plain = LeastSquaresEstimator(
-        quantization_check=False, timing_check=False, max_rel_std_of={}
+        quantization_check=False, timing_check=False, max_rel_std_of={}, noise_bias=False
     ).fit([quantized.run_], PlantParams())
     # a parameter the coarser fit loses rests on resolution (shift None); the others
     # carry the systematic part
@@ -182,7 +188,7 @@ def test_timing_check_adds_the_whole_shift(loose):
     shifted = LeastSquaresEstimator(
         quantization_check=False, timing_check=False,
         cross_validate=False, method_bias=False, timing_shift=0.5, max_rel_std_of={},
-        frozen=tuple(n for n, ok in quantized.identified_.items() if not ok),
+        noise_bias=False, frozen=tuple(n for n, ok in quantized.identified_.items() if not ok),
     ).fit([quantized.run_], PlantParams())  # fmt: skip
     for name in ("C_alpha", "C_beta"):
         d = quantized.params_[name] - shifted.params_[name]
@@ -263,6 +269,7 @@ def test_consider_covariance_names_the_frozen_parameter():
         timing_check=False,
         cross_validate=False,
         method_bias=False,
+        noise_bias=False,
         frozen=frozen,
     )
     ls = est.fit([res.run], table1.plant)  # fmt: skip

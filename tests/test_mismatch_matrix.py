@@ -44,30 +44,17 @@ _EXCESS = (
     "a Stribeck excess 15 % below the prior's ratio, or a narrower curve (epsilon x0.5), "
     "leaves too little of it above 0.001 rad/s: mu_s or epsilon off by more than 3 %/15 %"
 )
-_J = "the worm inertias' reported std too small in this cell (rms z > 1.5 at these seeds)"
-_MU_D = "mu_d beyond 0.5 % or rms z > 1.5 where slow sliding stalls on some seeds"
 
 #: (cell, parameter) -> why least squares misses the issue's criteria there, at this
 #: file's seeds (strict: a fix must remove its mark); the 20-seed figures are in
 #: benchmarks/RESULTS.md, "Mismatch matrix"
 LS_FAILING_TODAY: dict[tuple[str, str], str] = {
-    ("velocity from the worm encoders", "mu_s_alpha"): _MU_S,
-    ("velocity from the worm encoders", "mu_s_beta"): _MU_S,
-    ("velocity from the worm encoders", "mu_d_alpha"): _MU_D,
     ("current loop 3 ms", "mu_s_alpha"): _MU_S,
-    ("current loop 3 ms", "mu_d_alpha"): _MU_D,
     ("mu_s/mu_d x0.85", "mu_s_alpha"): _EXCESS,
     ("mu_s/mu_d x0.85", "mu_s_beta"): _EXCESS,
     ("mu_s/mu_d x0.85", "epsilon"): _EXCESS,
     ("epsilon x0.5", "mu_s_alpha"): _EXCESS,
     ("epsilon x0.5", "mu_s_beta"): _EXCESS,
-    ("mu_s/mu_d x0.85", "J_alpha"): _J,
-    ("current loop 0 ms", "J_alpha"): _J,
-    ("current loop 0 ms", "J_beta"): _J,
-    ("torque skew +0.25 sample", "J_alpha"): _J,
-    ("torque skew +0.25 sample", "J_beta"): _J,
-    ("C_theta, J_theta x1.3", "J_alpha"): _J,
-    ("C_theta, J_theta x1.3", "J_beta"): _J,
 }
 
 

@@ -173,6 +173,7 @@ class LeastSquaresEstimator:
     timing_check: bool = True
     method_bias: bool = True
     timing_shift: float = 0.0
+    noise_bias: bool = True
 
     params_: dict[str, float] = field(init=False, default_factory=dict)
     std_: dict[str, float] = field(init=False, default_factory=dict)
@@ -346,6 +347,8 @@ class LeastSquaresEstimator:
             result = self._solve(estimate, prior, free, prep)
             estimate, cov, names, mask, resid_var, sol = result
             cov, consider = self._consider(estimate, prior, names, frozen, prep, mask, sol, cov)
+            if self.noise_bias:
+                cov = self._regressor_noise(estimate, prior, names, prep, mask, sol, cov)
             std = self._std(estimate, cov, names)
             # (name, inf, reason) or None
             worst = _null_direction(sol.jac, names, free, np.asarray(sol.x))
@@ -390,6 +393,11 @@ class LeastSquaresEstimator:
                 prep = prep.take(np.abs(prep.samples.theta_dot) >= self.stribeck_speed)
         self._store(estimate, prior, cov, names, std, frozen, prep, mask, resid_var, sol)
         self.diagnostics_["consider"] = consider
+        if self.noise_bias:
+            self.diagnostics_["regressor_noise"] = {
+                ("mu_s_" + n[4:] if n.startswith("dmu_") else n): v
+                for n, v in self._noise_pull.items()
+            }
         return prep, frozen
 
     def _consider(self, est: PlantParams, prior: PlantParams, names: list[str], frozen: set[str],
@@ -432,6 +440,40 @@ class LeastSquaresEstimator:
             consider[n] = {"std_statistical": stat[n], "std": full[n],
                            "dominant": held[j], "dominant_std": each[j][n]}  # fmt: skip
         return total, consider
+
+    def _regressor_noise(self, est: PlantParams, prior: PlantParams, names: list[str],
+                         prep: _Prepared, mask: NDArray[np.bool_], sol,
+                         cov: NDArray) -> NDArray:  # fmt: skip
+        """Add the attenuation that noise in the regressors causes (errors in variables).
+
+        The filtered acceleration, speed and motor torques carry noise (``sigma_a``,
+        ``sigma_v``, ``sigma_m``) that enters the residual multiplied by the
+        parameters: its predicted variance ``v_i(x)`` (``residual_sigma``) grows with
+        ``|J_T|``, ``|C_T|``, ``|k|``. So ``E[r_i(x)^2] = (model error)^2 + v_i(x)``
+        and least squares is pulled towards the parameters that shrink ``v_i``. To
+        first order the pull is ``b = -(J^T J)^-1 beta``, ``beta_j = sum_i
+        (d v_i / d x_j) / (2 sigma_i^2)`` (docs/estimators.md, "Noise in the
+        regressors"). Its size rests on the white-noise model of the encoders'
+        counts, an upper bound for a steady count sequence, so it is not subtracted:
+        it is added to the covariance as one fully correlated systematic part
+        (``b b^T``). Per parameter: ``diagnostics_["regressor_noise"]``.
+        """
+        x = prep.samples.take(mask)
+        xs = np.asarray(sol.x, dtype=float)
+        sigma = self._sigma(est, prep, terms(est, x))
+        w = 0.5 / sigma**2
+        beta = np.empty(xs.size)
+        for j in range(xs.size):  # central differences of the predicted variance
+            h = 1e-4 * max(abs(xs[j]), 1e-6)
+            v = []
+            for sgn in (1.0, -1.0):
+                xx = xs.copy()
+                xx[j] += sgn * h
+                v.append(residual_sigma(prep, terms(self._plant(prior, names, xx), x)) ** 2)
+            beta[j] = float(w @ (v[0] - v[1])) / (2.0 * h)
+        b = -np.linalg.pinv(sol.jac.T @ sol.jac) @ beta
+        self._noise_pull = dict(zip(names, b.tolist(), strict=True))
+        return cov + np.outer(b, b)
 
     def _stick_slip_note(self) -> str:
         """'; slow motion stick-slipped in X % ...' when stick-slip windows were dropped."""
