@@ -352,3 +352,15 @@ def test_hac_lags_span_the_filter_whatever_the_rate():
         assert 4 * est.sigma_s <= d["hac_lag_s"] < 4 * est.sigma_s + step
         spans.append(d["hac_lag_s"])
     assert spans[1] == pytest.approx(spans[0], rel=0.15)
+
+
+def test_regressor_noise_pulls_towards_zero(fitted, quantized):
+    """docs/estimators.md, "Noise in the regressors": the first-order errors-in-variables
+    pull of the encoders' counts shrinks |J_T|, so the worm inertias' pull is negative
+    on the rig's encoders, negligible without quantization, and inside the std."""
+    pull = quantized.diagnostics_["regressor_noise"]
+    for name in ("J_alpha", "J_beta"):
+        assert pull[name] < 0.0, name
+        assert abs(pull[name]) <= quantized.std_[name], name
+    for name, b in fitted.diagnostics_["regressor_noise"].items():
+        assert abs(b) < 1e-3 * abs(fitted.params_[name]), name
