@@ -93,7 +93,7 @@ def _shoot(
     between samples. ``out_*[offs[w] + j]`` is the
     worm angle at sample ``k0[w] + j``, ``j = 0 .. length[w]``.
     """
-    tg = np.tan(P[kn.GAMMA])
+    sg, cg, tg = np.sin(P[kn.GAMMA]), np.cos(P[kn.GAMMA]), np.tan(P[kn.GAMMA])
     n_a = P[kn.R_TH] / (P[kn.R_A] * tg)
     n_b = P[kn.R_TH] / (P[kn.R_B] * tg)
     gap = P[kn.BACKLASH]
@@ -113,7 +113,7 @@ def _shoot(
             i = k0[w] + j
             for sub in range(nsub):
                 u = tu[i] + (sub / nsub) * (tu[i + 1] - tu[i])
-                kn._plant_step(st, frc, P, u, tma[i], tmb[i], dt, n_a, n_b, gap, False)
+                kn._plant_step(st, frc, P, sg, cg, tg, u, tma[i], tmb[i], dt, n_a, n_b, gap, False)
         out_a[o + length[w]] = st[kn.X_PA]
         out_b[o + length[w]] = st[kn.X_PB]
 

@@ -27,7 +27,12 @@ def mu_stribeck(v: ArrayLike, mu_s: float, mu_d: float, epsilon: float, gamma: f
 
     ``mu(v) = mu_d + (mu_s - mu_d) * exp(-|v| / (epsilon cos gamma))``, v in m/s.
     """
-    return mu_d + (mu_s - mu_d) * np.exp(-np.abs(v) / (epsilon * np.cos(gamma)))
+    return mu_stribeck_c(v, mu_s, mu_d, epsilon, np.cos(gamma))
+
+
+def mu_stribeck_c(v: ArrayLike, mu_s: float, mu_d: float, epsilon: float, cos_g: float):
+    """``mu_stribeck`` with ``cos(gamma)`` given (the simulator computes it once per step)."""
+    return mu_d + (mu_s - mu_d) * np.exp(-np.abs(v) / (epsilon * cos_g))
 
 
 def delta(mu: ArrayLike, s: ArrayLike, gamma: float, sigma: ArrayLike):
@@ -36,8 +41,13 @@ def delta(mu: ArrayLike, s: ArrayLike, gamma: float, sigma: ArrayLike):
     ``sigma=+1`` gives Delta_alpha, ``sigma=-1`` Delta_beta:
     ``(sin g + sigma mu s cos g) / (cos g - sigma mu s sin g)``.
     """
+    return delta_sc(mu, s, np.sin(gamma), np.cos(gamma), sigma)
+
+
+def delta_sc(mu: ArrayLike, s: ArrayLike, sin_g: float, cos_g: float, sigma: ArrayLike):
+    """``delta`` with ``sin(gamma)``, ``cos(gamma)`` given (computed once per step)."""
     sm = sigma * mu * s
-    return (np.sin(gamma) + sm * np.cos(gamma)) / (np.cos(gamma) - sm * np.sin(gamma))
+    return (sin_g + sm * cos_g) / (cos_g - sm * sin_g)
 
 
 def reflected(
@@ -56,7 +66,22 @@ def reflected(
     With inertias it is ``J_T`` (kg m^2), with dampings ``C_T`` (N m s/rad).
     Pass ``q_beta = 0`` for a single-worm rig.
     """
-    tg = np.tan(gamma)
+    return reflected_t(q_theta, q_alpha, q_beta, r_theta, r_alpha, r_beta, np.tan(gamma),
+                       d_alpha, d_beta)  # fmt: skip
+
+
+def reflected_t(
+    q_theta: float,
+    q_alpha: float,
+    q_beta: float,
+    r_theta: float,
+    r_alpha: float,
+    r_beta: float,
+    tg: float,
+    d_alpha: ArrayLike,
+    d_beta: ArrayLike,
+):
+    """``reflected`` with ``tan(gamma)`` given (computed once per step)."""
     return (
         q_theta
         + q_alpha * r_theta**2 / (d_alpha * r_alpha**2 * tg)

@@ -27,9 +27,11 @@ from numba import njit
 
 from calib.model import mechanics
 
-_mu = njit(cache=True)(mechanics.mu_stribeck)
-_delta = njit(cache=True)(mechanics.delta)
-_reflected = njit(cache=True)(mechanics.reflected)
+# the variants that take gamma's sine, cosine and tangent, computed once per plant
+# step (the same expressions, so the same numbers: ~15 libm calls a step saved)
+_mu = njit(cache=True)(mechanics.mu_stribeck_c)
+_delta = njit(cache=True)(mechanics.delta_sc)
+_reflected = njit(cache=True)(mechanics.reflected_t)
 
 # --- plant / controller-estimate vector layout (PlantParams order) ---------
 J_TH, J_A, J_B, C_TH, C_A, C_B, R_TH, R_A, R_B, GAMMA = range(10)
@@ -89,26 +91,26 @@ X_TH, X_THD, X_PA, X_PAD, X_PB, X_PBD, X_CA, X_CB = range(8)
 
 
 @njit(cache=True)
-def _coupled(P, tu, tma, tmb, thd, s, static, ca, cb):
+def _coupled(P, sg, cg, tg, tu, tma, tmb, thd, s, static, ca, cb):
     """Eq (7) generalised to the flanks in contact.
 
     Returns (J_T, C_T, RHS, mu_a, mu_b) for direction ``s`` at link speed
     ``thd`` (``static``: mu_s); a worm not in contact (state 0) is left out.
+    ``sg``, ``cg``, ``tg``: sin, cos, tan of the lead angle ``P[GAMMA]``.
     """
-    g = P[GAMMA]
     rt, ra, rb = P[R_TH], P[R_A], P[R_B]
-    v = abs(thd) * rt / np.tan(g)
-    mu_a = P[MU_S_A] if static else _mu(v, P[MU_S_A], P[MU_D_A], P[EPS], g)
-    mu_b = P[MU_S_B] if static else _mu(v, P[MU_S_B], P[MU_D_B], P[EPS], g)
+    v = abs(thd) * rt / tg
+    mu_a = P[MU_S_A] if static else _mu(v, P[MU_S_A], P[MU_D_A], P[EPS], cg)
+    mu_b = P[MU_S_B] if static else _mu(v, P[MU_S_B], P[MU_D_B], P[EPS], cg)
     # flank orientation: alpha lead pushes +theta, beta lead pushes -theta
-    da = _delta(mu_a, s, g, ca) if ca != 0.0 else 1.0
-    db = _delta(mu_b, s, g, -cb) if cb != 0.0 else 1.0
+    da = _delta(mu_a, s, sg, cg, ca) if ca != 0.0 else 1.0
+    db = _delta(mu_b, s, sg, cg, -cb) if cb != 0.0 else 1.0
     ja = P[J_A] if ca != 0.0 else 0.0
     jb = P[J_B] if cb != 0.0 else 0.0
     c_a = P[C_A] if ca != 0.0 else 0.0
     c_b = P[C_B] if cb != 0.0 else 0.0
-    jt = _reflected(P[J_TH], ja, jb, rt, ra, rb, g, da, db)
-    ct = _reflected(P[C_TH], c_a, c_b, rt, ra, rb, g, da, db)
+    jt = _reflected(P[J_TH], ja, jb, rt, ra, rb, tg, da, db)
+    ct = _reflected(P[C_TH], c_a, c_b, rt, ra, rb, tg, da, db)
     rhs = tu
     if ca != 0.0:
         rhs += tma * rt / (da * ra)
@@ -118,29 +120,28 @@ def _coupled(P, tu, tma, tmb, thd, s, static, ca, cb):
 
 
 @njit(cache=True)
-def _normal(P, tau, jw, cw, rw, mu, sigma, s, thd, acc):
+def _normal(P, sg, cg, tg, tau, jw, cw, rw, mu, sigma, s, thd, acc):
     """Normal force (N) on a flank of orientation ``sigma`` in rigid contact (eqs 1/3)."""
-    g = P[GAMMA]
-    k = P[R_TH] / np.tan(g)
+    k = P[R_TH] / tg
     xd = thd * k
     xdd = acc * k
     f = tau / rw - (jw / rw**2) * xdd - (cw / rw**2) * xd
-    return sigma * f / (np.sin(g) + sigma * mu * s * np.cos(g))
+    return sigma * f / (sg + sigma * mu * s * cg)
 
 
 @njit(cache=True)
-def _forces(P, tma, tmb, mu_a, mu_b, s, thd, acc, ca, cb):
+def _forces(P, sg, cg, tg, tma, tmb, mu_a, mu_b, s, thd, acc, ca, cb):
     na = 0.0
     nb = 0.0
     if ca != 0.0:
-        na = _normal(P, tma, P[J_A], P[C_A], P[R_A], mu_a, ca, s, thd, acc)
+        na = _normal(P, sg, cg, tg, tma, P[J_A], P[C_A], P[R_A], mu_a, ca, s, thd, acc)
     if cb != 0.0:
-        nb = _normal(P, tmb, P[J_B], P[C_B], P[R_B], mu_b, -cb, s, thd, acc)
+        nb = _normal(P, sg, cg, tg, tmb, P[J_B], P[C_B], P[R_B], mu_b, -cb, s, thd, acc)
     return na, nb
 
 
 @njit(cache=True)
-def _breakaway(P, tu, tma, tmb, ca, cb):
+def _breakaway(P, sg, cg, tg, tu, tma, tmb, ca, cb):
     """Static friction at rest (docs/model.md): the direction in which motion starts, if any.
 
     For each direction s, eq (7) with mu_s must accelerate in s and every flank
@@ -159,11 +160,13 @@ def _breakaway(P, tu, tma, tmb, ca, cb):
                 if acc * s > 0.0:
                     return acc, 0.0, 0.0, 0.0, 0.0
                 break
-            jt, _, rhs, mu_a, mu_b = _coupled(P, tu, tma, tmb, 0.0, s, True, ta_set, tb_set)
+            jt, _, rhs, mu_a, mu_b = _coupled(
+                P, sg, cg, tg, tu, tma, tmb, 0.0, s, True, ta_set, tb_set
+            )
             acc = rhs / jt
             if acc * s <= 0.0:
                 break
-            na, nb = _forces(P, tma, tmb, mu_a, mu_b, s, 0.0, acc, ta_set, tb_set)
+            na, nb = _forces(P, sg, cg, tg, tma, tmb, mu_a, mu_b, s, 0.0, acc, ta_set, tb_set)
             bad_a = ta_set != 0.0 and na <= 0.0
             bad_b = tb_set != 0.0 and nb <= 0.0
             if not bad_a and not bad_b:
@@ -176,16 +179,18 @@ def _breakaway(P, tu, tma, tmb, ca, cb):
             if bad_b:
                 tb_set = 0.0
     s = 1.0 if tu >= 0.0 else -1.0
-    jt, _ct, rhs, mu_a, mu_b = _coupled(P, tu, tma, tmb, 0.0, s, True, ca, cb)
-    na, nb = _forces(P, tma, tmb, mu_a, mu_b, s, 0.0, 0.0, ca, cb)
+    jt, _ct, rhs, mu_a, mu_b = _coupled(P, sg, cg, tg, tu, tma, tmb, 0.0, s, True, ca, cb)
+    na, nb = _forces(P, sg, cg, tg, tma, tmb, mu_a, mu_b, s, 0.0, 0.0, ca, cb)
     return 0.0, ca, cb, abs(na), abs(nb)
 
 
 @njit(cache=True)
-def _plant_step(st, frc, P, tu, tma, tmb, dt, n_a, n_b, gap, single):
+def _plant_step(st, frc, P, sg, cg, tg, tu, tma, tmb, dt, n_a, n_b, gap, single):
     """Advance the hybrid plant by ``dt``; ``frc`` receives the signed contact forces.
 
     Contact forces are reported + on a leading flank, - on a trailing flank, 0 free.
+    ``sg``, ``cg``, ``tg``: sin, cos, tan of ``P[GAMMA]``, from the caller (once per
+    plant, not per step: they were a third of a step's time).
     """
     ca = st[X_CA]
     cb = st[X_CB]
@@ -200,7 +205,7 @@ def _plant_step(st, frc, P, tu, tma, tmb, dt, n_a, n_b, gap, single):
             acc = (tu - P[C_TH] * thd) / P[J_TH]
             break
         if thd == 0.0:
-            acc, ca_new, cb_new, na, nb = _breakaway(P, tu, tma, tmb, ca, cb)
+            acc, ca_new, cb_new, na, nb = _breakaway(P, sg, cg, tg, tu, tma, tmb, ca, cb)
             if acc != 0.0:
                 # flanks that push along the motion and cannot keep up are left behind
                 if ca_new != ca:
@@ -213,9 +218,9 @@ def _plant_step(st, frc, P, tu, tma, tmb, dt, n_a, n_b, gap, single):
             frc[1] = cb_new * nb
             break
         s = 1.0 if thd > 0.0 else -1.0
-        jt, ct, rhs, mu_a, mu_b = _coupled(P, tu, tma, tmb, thd, s, False, ca, cb)
+        jt, ct, rhs, mu_a, mu_b = _coupled(P, sg, cg, tg, tu, tma, tmb, thd, s, False, ca, cb)
         acc = (rhs - ct * thd) / jt
-        na, nb = _forces(P, tma, tmb, mu_a, mu_b, s, thd, acc, ca, cb)
+        na, nb = _forces(P, sg, cg, tg, tma, tmb, mu_a, mu_b, s, thd, acc, ca, cb)
         if (ca != 0.0 and na <= 0.0) or (cb != 0.0 and nb <= 0.0):
             if ca != 0.0 and na <= 0.0:
                 _detach(st, X_CA, gap)
@@ -324,6 +329,7 @@ def run_kernel(P0, P_rate, K, S, tau_u_fine, noise, cmd_open, out):
 
     # --- true plant constants
     tg = np.tan(P[GAMMA])
+    psg, pcg, ptg = np.sin(P[GAMMA]), np.cos(P[GAMMA]), tg  # the plant step's (drifts)
     rt, ra, rb = P[R_TH], P[R_A], P[R_B]
     n_a = rt / (ra * tg)
     n_b = rt / (rb * tg)
@@ -336,7 +342,7 @@ def run_kernel(P0, P_rate, K, S, tau_u_fine, noise, cmd_open, out):
     E = K  # estimates in the first N_PLANT entries
     C0 = N_PLANT
     eg = E[GAMMA]
-    etg = np.tan(eg)
+    esg, ecg, etg = np.sin(eg), np.cos(eg), np.tan(eg)
     ert, era, erb = E[R_TH], E[R_A], E[R_B]
     en_a = ert / (era * etg)
     en_b = ert / (erb * etg)
@@ -388,6 +394,7 @@ def run_kernel(P0, P_rate, K, S, tau_u_fine, noise, cmd_open, out):
         i0 = k * nsub
         if drifting:  # friction and damping that drift with temperature and wear
             P[:] = P0 + (k * Ts) * P_rate
+            psg, pcg, ptg = np.sin(P[GAMMA]), np.cos(P[GAMMA]), np.tan(P[GAMMA])
         tu_true = tau_u_fine[i0]
         coupled = st[X_CA] != 0.0 or st[X_CB] != 0.0
         th = st[X_TH] + (c_mesh * tu_true if coupled else 0.0)  # link angle, rad
@@ -464,20 +471,20 @@ def run_kernel(P0, P_rate, K, S, tau_u_fine, noise, cmd_open, out):
                 a_dem = s_mode * amax
             a_dem += ki * ei
             v_est = abs(v_hat) * ert / etg  # Delta-hat at the measured speed (eq 17)
-            mu_a = _mu(v_est, E[MU_S_A], E[MU_D_A], E[EPS], eg)
+            mu_a = _mu(v_est, E[MU_S_A], E[MU_D_A], E[EPS], ecg)
             if single:
-                da = _delta(mu_a, s_mode, eg, -s_mode)
-                jt = _reflected(E[J_TH], E[J_A], 0.0, ert, era, erb, eg, da, 1.0)
-                ct_hat = _reflected(E[C_TH], E[C_A], 0.0, ert, era, erb, eg, da, 1.0)
+                da = _delta(mu_a, s_mode, esg, ecg, -s_mode)
+                jt = _reflected(E[J_TH], E[J_A], 0.0, ert, era, erb, etg, da, 1.0)
+                ct_hat = _reflected(E[C_TH], E[C_A], 0.0, ert, era, erb, etg, da, 1.0)
                 ta = (era * da / ert) * (jt * a_dem + ct_hat * v_hat - tu_m)
                 tb = 0.0
                 lead = ta
             else:
-                mu_b = _mu(v_est, E[MU_S_B], E[MU_D_B], E[EPS], eg)
-                da = _delta(mu_a, s_mode, eg, 1.0)
-                db = _delta(mu_b, s_mode, eg, -1.0)
-                jt = _reflected(E[J_TH], E[J_A], E[J_B], ert, era, erb, eg, da, db)
-                ct_hat = _reflected(E[C_TH], E[C_A], E[C_B], ert, era, erb, eg, da, db)
+                mu_b = _mu(v_est, E[MU_S_B], E[MU_D_B], E[EPS], ecg)
+                da = _delta(mu_a, s_mode, esg, ecg, 1.0)
+                db = _delta(mu_b, s_mode, esg, ecg, -1.0)
+                jt = _reflected(E[J_TH], E[J_A], E[J_B], ert, era, erb, etg, da, db)
+                ct_hat = _reflected(E[C_TH], E[C_A], E[C_B], ert, era, erb, etg, da, db)
                 base = jt * a_dem + ct_hat * v_hat - tu_m
                 if s_mode > 0.0:  # beta unwinding, eq (19); alpha follows
                     ta = _slew(ta_cmd, tf, slew)
@@ -531,7 +538,9 @@ def run_kernel(P0, P_rate, K, S, tau_u_fine, noise, cmd_open, out):
             tmb += a_cur * (tb_cmd - tmb)
             sum_a += tma
             sum_b += tmb
-            _plant_step(st, frc, P, tau_u_fine[i0 + j], tma, tmb, dt, n_a, n_b, gap, single)
+            _plant_step(
+                st, frc, P, psg, pcg, ptg, tau_u_fine[i0 + j], tma, tmb, dt, n_a, n_b, gap, single
+            )
             na_min = min(na_min, frc[0])
             nb_min = min(nb_min, frc[1])
             if st[X_CA] != 1.0:
