@@ -70,11 +70,13 @@ import io
 import itertools
 import struct
 import zlib
+from array import array
 from collections.abc import Iterator
 from operator import attrgetter
 from pathlib import Path
 from typing import BinaryIO
 
+import numpy as np
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, InvalidMagic, McapError
 from mcap.opcode import Opcode
@@ -91,10 +93,17 @@ from mcap.records import (
 )
 from mcap.stream_reader import CRCValidationError, StreamReader
 from mcap.summary import Summary
+from numba import njit
 
 from calib.io.errors import LogError
 
-__all__ = ["MAGIC", "iter_messages", "read_channels_tolerant", "read_metadata_tolerant"]
+__all__ = [
+    "MAGIC",
+    "iter_chunk_spans",
+    "iter_messages",
+    "read_channels_tolerant",
+    "read_metadata_tolerant",
+]
 
 #: The 8 bytes an MCAP file starts and ends with.
 MAGIC = b"\x89MCAP0\r\n"
@@ -350,6 +359,143 @@ def _chunk_items(
     if sort and not ordered:
         items.sort(key=lambda item: item[2].log_time)  # stable: ties stay in file order
     return items, count
+
+
+@njit(cache=True, nogil=True)
+def _scan_messages(buf):  # pragma: no cover - compiled
+    """Record heads of a decompressed chunk: (ok, opcode, start, length, channel, log time).
+
+    ``ok`` is False when anything but message records is there or a record does not
+    fit: the caller then reads the chunk record by record (exact errors, definitions).
+    """
+    n = buf.size
+    cap = n // 31 + 1
+    start = np.empty(cap, np.int64)
+    length = np.empty(cap, np.int64)
+    chan = np.empty(cap, np.int64)
+    when = np.empty(cap, np.int64)
+    k = 0
+    pos = 0
+    while pos < n:
+        if buf[pos] != 0x05 or pos + 31 > n:
+            return False, start[:0], length[:0], chan[:0], when[:0]
+        ln = np.uint64(0)
+        t = np.uint64(0)
+        for b in range(8):
+            ln |= np.uint64(buf[pos + 1 + b]) << np.uint64(8 * b)
+            t |= np.uint64(buf[pos + 15 + b]) << np.uint64(8 * b)
+        if ln < 22 or ln > np.uint64(n - pos - 9) or t > np.uint64(2**63 - 1):
+            return False, start[:0], length[:0], chan[:0], when[:0]
+        start[k] = pos
+        length[k] = np.int64(ln)
+        chan[k] = np.int64(buf[pos + 9]) | (np.int64(buf[pos + 10]) << 8)
+        when[k] = np.int64(t)
+        k += 1
+        pos += 9 + np.int64(ln)
+    return True, start[:k], length[:k], chan[:k], when[:k]
+
+
+def _chunk_spans(path: Path, buf: bytes, where: int, channels: _Channels) -> tuple:
+    """:func:`_chunk_items` without a record per message: the wanted messages of one
+    decompressed chunk as arrays (channel id, log time, payload start and stop in
+    ``buf``), in log-time order, ties in file order (as ``_chunk_items(sort=True)``)."""
+    ok, at, length, chan, when = _scan_messages(np.frombuffer(buf, dtype=np.uint8))
+    if ok:  # only messages (the usual chunk): routes checked per channel, not per message
+        routes = channels.routes
+        ids = np.unique(chan).tolist()
+        unknown = [c for c in ids if routes.get(c) is None]
+        if unknown:
+            first = int(chan[np.flatnonzero(np.isin(chan, unknown))[0]])
+            raise channels.unknown(first, where)
+        keep = np.isin(chan, [c for c in ids if routes[c]])
+        out = [chan[keep], when[keep], at[keep] + _MESSAGE_HEAD.size, at[keep] + 9 + length[keep]]
+        if out[1].size > 1 and np.any(np.diff(out[1]) < 0):
+            order = np.argsort(out[1], kind="stable")  # ties stay in file order
+            out = [a[order] for a in out]
+        return tuple(out)
+    ids, times, starts, stops = array("q"), array("q"), array("q"), array("q")
+    routes = channels.routes
+    unpack_message = _MESSAGE_HEAD.unpack_from
+    message_op, head, fixed, data_at = int(Opcode.MESSAGE), 9, _MESSAGE_FIXED, _MESSAGE_HEAD.size
+    end = len(buf)
+    pos = 0
+    try:
+        while pos < end:
+            if buf[pos] == message_op:
+                _, length, channel_id, _seq, log_time, _pub = unpack_message(buf, pos)
+                stop = pos + head + length
+                if length < fixed or stop > end:
+                    raise ValueError(f"message record of length {length} at chunk offset {pos}")
+                route = routes.get(channel_id)
+                if route:
+                    ids.append(channel_id)
+                    times.append(log_time)
+                    starts.append(pos + data_at)
+                    stops.append(stop)
+                elif route is None:
+                    raise channels.unknown(channel_id, where)
+                pos = stop
+                continue
+            opcode, length = _RECORD_HEAD.unpack_from(buf, pos)
+            body = pos + _RECORD_HEAD.size
+            pos = body + length
+            if pos > end:
+                raise ValueError(f"record of length {length} at chunk offset {body - 9}")
+            if opcode == Opcode.SCHEMA or opcode == Opcode.CHANNEL:
+                stream = ReadDataStream(io.BytesIO(buf[body:pos]))
+                channels.define((Schema if opcode == Opcode.SCHEMA else Channel).read(stream))
+    except LogError:
+        raise
+    except _BAD_BYTES as exc:
+        raise _corrupt(path, f"chunk at byte {where}", exc) from exc
+    out = [np.frombuffer(a, dtype=np.int64) for a in (ids, times, starts, stops)]
+    if out[1].size > 1 and np.any(np.diff(out[1]) < 0):
+        order = np.argsort(out[1], kind="stable")  # ties stay in file order
+        out = [a[order] for a in out]
+    return tuple(out)
+
+
+def iter_chunk_spans(path: Path, f: BinaryIO) -> Iterator[tuple] | None:
+    """Every message of a finished, indexed file with chunks in time order, by chunk.
+
+    Yields ``(channels, buf, ids, times, starts, stops)`` per chunk: the channel id
+    -> (schema, channel) map so far, the decompressed chunk and :func:`_chunk_spans`'s
+    arrays (message ``i`` is ``buf[starts[i]:stops[i]]``). The messages, their order
+    and the checks (CRCs, records, channels) are those of :func:`iter_messages`,
+    without a Python object per message (readers that decode in bulk). Returns None
+    for any other file: use :func:`iter_messages`.
+    """
+    path = Path(path)
+    found = _summary(path, f)
+    if found is None or not found[1].chunk_indexes:
+        return None
+    summary = found[1]
+    indexes = sorted(summary.chunk_indexes, key=attrgetter("chunk_start_offset"))
+    if not _in_time_order(indexes):
+        return None
+    channels = _Channels(path, None)
+    for schema in summary.schemas.values():
+        channels.define(schema)
+    for channel in summary.channels.values():
+        channels.define(channel)
+
+    def chunks() -> Iterator[tuple]:
+        for index in indexes:
+            where = index.chunk_start_offset
+            try:
+                f.seek(where)
+                opcode, _length = _RECORD_HEAD.unpack(f.read(_RECORD_HEAD.size))
+                if opcode != Opcode.CHUNK:
+                    raise ValueError(f"opcode {opcode:#04x} where the chunk index points")
+                chunk = Chunk.read(ReadDataStream(f))
+                if len(chunk.data) != index.compressed_size:
+                    raise ValueError(f"{len(chunk.data)} of {index.compressed_size} chunk bytes")
+            except _BAD_BYTES as exc:
+                raise _corrupt(path, f"indexed chunk at byte {where}", exc) from exc
+            buf = _decompress(path, chunk, where)
+            yield (channels.channels, buf, *_chunk_spans(path, buf, where, channels))
+
+    return chunks()
 
 
 def _in_time_order(indexes: list[ChunkIndex]) -> bool:

@@ -28,6 +28,7 @@ from __future__ import annotations
 import json
 import math
 from array import array
+from operator import itemgetter
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +46,7 @@ from calib.io._mcap_common import (
     string_map,
     to_ns,
 )
-from calib.io._mcap_iter import iter_messages, read_metadata_tolerant
+from calib.io._mcap_iter import iter_chunk_spans, iter_messages, read_metadata_tolerant
 from calib.io.checks import canonical_order, check_data
 from calib.io.errors import LogError
 from calib.io.mapping import IDENTITY, Mapping
@@ -168,12 +169,13 @@ def _decode_batch(
         objs = None if b"true" in joined or b"false" in joined else json.loads(joined)
     except (ValueError, UnicodeDecodeError):
         objs = None
-    if objs is not None and all(type(o) is dict for o in objs):
+    # (set(map(...)): the per-message checks at C speed)
+    if objs is not None and set(map(type, objs)) == {dict}:
         keys = list(objs[0])
         n0 = len(keys)
-        if all(len(o) == n0 for o in objs):
+        if set(map(len, objs)) == {n0}:
             try:
-                cols = {k: [o[k] for o in objs] for k in keys}
+                cols = {k: list(map(itemgetter(k), objs)) for k in keys}
             except KeyError:
                 cols = None
             if cols is not None:
@@ -242,7 +244,26 @@ def read_mcap_json(path: Path, mapping: Mapping = IDENTITY) -> Run:
 
     with mcap_errors(path), path.open("rb") as f:
         metadata = read_metadata_tolerant(path, f, METADATA_NAME)
-        for _schema, channel, message in iter_messages(path, f):
+        spans = iter_chunk_spans(path, f)
+        # an indexed file in time order (any recorder's): whole chunks at a time,
+        # each topic's payloads sliced out of the chunk in one go (about 3x faster)
+        for known, buf, ids, times, starts, stops in spans or ():
+            json_topic = {cid: ch.topic for cid, (_s, ch) in known.items()
+                          if ch.message_encoding == MessageEncoding.JSON}  # fmt: skip
+            present, first = np.unique(ids, return_index=True)  # by first appearance
+            here = [c for c in present[np.argsort(first)].tolist() if c in json_topic]
+            for topic in dict.fromkeys(json_topic[c] for c in here):
+                # the topic's messages (of all its channels) in the chunk's order
+                sel = np.flatnonzero(np.isin(ids, [c for c in here if json_topic[c] == topic]))
+                batch = batches.get(topic)
+                if batch is None:
+                    batch = batches[topic] = (array("q"), [])
+                batch[0].extend(times[sel].tolist())
+                a, b = starts[sel].tolist(), stops[sel].tolist()
+                batch[1].extend([buf[a[k] : b[k]] for k in range(len(a))])
+                if len(batch[1]) >= _BATCH:
+                    flush(topic)
+        for _schema, channel, message in () if spans is not None else iter_messages(path, f):
             if channel.message_encoding != MessageEncoding.JSON:
                 continue
             batch = batches.get(channel.topic)
