@@ -300,7 +300,7 @@ def _engage(st, P, idx, flank, n_a, n_b, gap):
         st[X_PB] = n_b * (th + (0.0 if st[X_CB] > 0.0 else gap))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # nogil: independent runs can share a thread pool
 def run_kernel(P0, P_rate, K, S, tau_u_fine, noise, cmd_open, out):
     """Simulate ``out.shape[0]`` control periods.
 

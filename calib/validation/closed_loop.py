@@ -19,8 +19,10 @@ cannot show that the estimate is the joint's. That is the data gate's
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -120,6 +122,14 @@ def _inputs(logs: Sequence[Run], replay_s: float) -> list[tuple[str, Callable, f
     return out
 
 
+def _workers() -> int:
+    """Simulations run at once: the cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
 def validate(candidate: ParameterFile, plant: PlantParams,
              cov: NDArray[np.float64] | None = None, cov_names: Sequence[str] = (),
              logs: Sequence[Run] = (), current: ParameterFile | None = None,
@@ -162,24 +172,35 @@ def validate(candidate: ParameterFile, plant: PlantParams,
                                                      for f, _ in files}  # fmt: skip
     violations: dict[str, list[str]] = {f: [] for f, _ in files}
     shared: list[str] = []
-    for k, p in enumerate(plants):
-        run: dict[str, list[RunCheck]] = {tag: [] for tag, _ in files}
-        lines: dict[str, list[str]] = {tag: [] for tag, _ in files}
-        for name, profile, duration in inputs:
-            for tag, pf in files:
-                res = simulate(p, pf, profile, duration, cfg, seed=seed + 1000 * k + 1)
-                c = check_run(res, pf.controller.torque_limit)
-                checks[tag][name].append(c)
-                run[tag].append(c)
-                lines[tag] += [f"draw {k}, {name}: {v}" for v in c.violations]
-                done += 1
-                if progress is not None:
-                    progress(done, total)
-        for tag in lines:
-            if tag == "new" and k > 0 and not_worse(run["new"], run.get("old")):
-                shared += lines[tag]
-            else:
-                violations[tag] += lines[tag]
+    jobs = [(k, p, name, profile, duration, tag, pf) for k, p in enumerate(plants)
+            for name, profile, duration in inputs for tag, pf in files]  # fmt: skip
+
+    def one(job: tuple) -> RunCheck:
+        k, p, _name, profile, duration, _tag, pf = job
+        res = simulate(p, pf, profile, duration, cfg, seed=seed + 1000 * k + 1)
+        return check_run(res, pf.controller.torque_limit)
+
+    # the runs are independent and the kernel releases the GIL: one per core at a time,
+    # each seeded by its own draw, taken back in order (the same result as one by one)
+    with ThreadPoolExecutor(max_workers=_workers()) as pool:
+        results = iter(pool.map(one, jobs))
+        for k, _p in enumerate(plants):
+            run: dict[str, list[RunCheck]] = {tag: [] for tag, _ in files}
+            lines: dict[str, list[str]] = {tag: [] for tag, _ in files}
+            for name, _profile, _duration in inputs:
+                for tag, _pf in files:
+                    c = next(results)
+                    checks[tag][name].append(c)
+                    run[tag].append(c)
+                    lines[tag] += [f"draw {k}, {name}: {v}" for v in c.violations]
+                    done += 1
+                    if progress is not None:
+                        progress(done, total)
+            for tag in lines:
+                if tag == "new" and k > 0 and not_worse(run["new"], run.get("old")):
+                    shared += lines[tag]
+                else:
+                    violations[tag] += lines[tag]
 
     def worst(tag: str) -> float:
         return max(c.max_tracking_error_rad for cs in checks[tag].values() for c in cs)
