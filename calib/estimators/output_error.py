@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, parallel_chunksize, prange
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 from threadpoolctl import threadpool_limits
@@ -85,37 +85,47 @@ DIFF_STEP = {
 def _shoot(
     P, nsub, rate, tu, tma, tmb, k0, length, v0, ca0, cb0, offs, out_a, out_b
 ):  # pragma: no cover
-    """Simulate every window from its own start; worm angles (rad) at each sample.
+    """Simulate every window from its own start; worm angles (rad) at each sample,
+    for each of ``P.shape[0]`` plants at once (the finite-difference Jacobian's).
 
-    Window ``w`` starts at sample ``k0[w]`` at link speed ``v0[w]`` (rad/s), the
-    worms on the flanks ``ca0[w]``, ``cb0[w]`` (+1 leading, -1 trailing), angles 0;
-    the torques of row k are held over the period, ``tau_u`` is interpolated
-    between samples. ``out_*[offs[w] + j]`` is the
-    worm angle at sample ``k0[w] + j``, ``j = 0 .. length[w]``.
+    Window ``w`` of plant ``m`` starts at sample ``k0[w]`` at link speed ``v0[m, w]``
+    (rad/s), the worms on the flanks ``ca0[m, w]``, ``cb0[m, w]`` (+1 leading, -1
+    trailing),
+    angles 0; the torques of row k are held over the period, ``tau_u`` is
+    interpolated between samples. ``out_*[m, offs[w] + j]`` is the worm angle at
+    sample ``k0[w] + j``, ``j = 0 .. length[w]``.
     """
-    sg, cg, tg = np.sin(P[kn.GAMMA]), np.cos(P[kn.GAMMA]), np.tan(P[kn.GAMMA])
-    n_a = P[kn.R_TH] / (P[kn.R_A] * tg)
-    n_b = P[kn.R_TH] / (P[kn.R_B] * tg)
-    gap = P[kn.BACKLASH]
+    n_w = k0.size
     dt = 1.0 / (rate * nsub)
-    for w in prange(k0.size):  # the windows are independent
+    for q in prange(P.shape[0] * n_w):  # every (plant, window) is independent
+        m = q // n_w
+        w = q - m * n_w
+        g = P[m, kn.GAMMA]
+        sg, cg, tg = np.sin(g), np.cos(g), np.tan(g)
+        n_a = P[m, kn.R_TH] / (P[m, kn.R_A] * tg)
+        n_b = P[m, kn.R_TH] / (P[m, kn.R_B] * tg)
+        gap = P[m, kn.BACKLASH]
+        pm = P[m]
         st = np.zeros(8)
         frc = np.zeros(2)
-        st[kn.X_THD] = v0[w]
-        st[kn.X_PAD] = n_a * v0[w]
-        st[kn.X_PBD] = n_b * v0[w]
-        st[kn.X_CA] = ca0[w]
-        st[kn.X_CB] = cb0[w]
+        st[kn.X_THD] = v0[m, w]
+        st[kn.X_PAD] = n_a * v0[m, w]
+        st[kn.X_PBD] = n_b * v0[m, w]
+        st[kn.X_CA] = ca0[m, w]
+        st[kn.X_CB] = cb0[m, w]
         o = offs[w]
         for j in range(length[w]):
-            out_a[o + j] = st[kn.X_PA]
-            out_b[o + j] = st[kn.X_PB]
+            out_a[m, o + j] = st[kn.X_PA]
+            out_b[m, o + j] = st[kn.X_PB]
             i = k0[w] + j
             for sub in range(nsub):
                 u = tu[i] + (sub / nsub) * (tu[i + 1] - tu[i])
-                kn._plant_step(st, frc, P, sg, cg, tg, u, tma[i], tmb[i], dt, n_a, n_b, gap, False)
-        out_a[o + length[w]] = st[kn.X_PA]
-        out_b[o + length[w]] = st[kn.X_PB]
+                # the contact forces are not read: not computed at rest
+                kn._plant_step(
+                    st, frc, pm, sg, cg, tg, u, tma[i], tmb[i], dt, n_a, n_b, gap, False, False
+                )
+        out_a[m, o + length[w]] = st[kn.X_PA]
+        out_b[m, o + length[w]] = st[kn.X_PB]
 
 
 @dataclass
@@ -456,29 +466,41 @@ class OutputErrorEstimator:
         v_sig = np.maximum(win.sigma_v0[mov], np.abs(win.v0[mov]))
         wsum = np.bincount(win.c_group, weights=w, minlength=n_g)
         total = int(win.offs[-1] + win.length[-1] + 1)
-        out_a, out_b = np.zeros(total), np.zeros(total)
         n_free = len(free)
 
-        def fun(x: NDArray[np.float64]) -> NDArray[np.float64]:
-            p = self._plant(base, free, x[:n_free], prior)
-            v0 = win.v0.copy()
-            v0[mov] = win.v0[mov] * x[n_free:]
-            _shoot(
-                plant_vector(p),
-                nsub,
-                rate,
-                win.tu,
-                win.tma,
-                win.tmb,
-                win.k0,
-                win.length,
-                v0,
-                win.flank_a,
-                win.flank_b,
-                win.offs,
-                out_a,
-                out_b,
-            )
+        def fun_many(xs: NDArray[np.float64], flanks: tuple | None = None) -> NDArray[np.float64]:
+            """Residuals (rows) at each row of ``xs``, simulated in one parallel call;
+            ``flanks``: the start flanks (alpha, beta) per row and window, else the
+            windows'."""
+            xs = np.atleast_2d(xs)
+            m = xs.shape[0]
+            if flanks is None:
+                flanks = (np.repeat(win.flank_a[None, :], m, axis=0),
+                          np.repeat(win.flank_b[None, :], m, axis=0))  # fmt: skip
+            P = np.array([plant_vector(self._plant(base, free, x[:n_free], prior)) for x in xs])
+            v0 = np.repeat(win.v0[None, :], m, axis=0)
+            v0[:, mov] = win.v0[mov] * xs[:, n_free:]
+            out_a, out_b = np.zeros((m, total)), np.zeros((m, total))
+            with parallel_chunksize(4):  # dynamic: a thread the machine slows holds up none
+                _shoot(
+                    P,
+                    nsub,
+                    rate,
+                    win.tu,
+                    win.tma,
+                    win.tmb,
+                    win.k0,
+                    win.length,
+                    v0,
+                    np.ascontiguousarray(flanks[0], dtype=np.float64),
+                    np.ascontiguousarray(flanks[1], dtype=np.float64),
+                    win.offs,
+                    out_a,
+                    out_b,
+                )
+            return np.array([post(x, a, b) for x, a, b in zip(xs, out_a, out_b, strict=True)])
+
+        def post(x: NDArray, out_a: NDArray, out_b: NDArray) -> NDArray[np.float64]:
             y = (
                 np.where(chan == 0, out_a[i0], out_b[i0]) * (1.0 - frac)
                 + np.where(chan == 0, out_a[i1], out_b[i1]) * frac
@@ -493,6 +515,11 @@ class OutputErrorEstimator:
             r_e = (z - np.clip(z, win.g_end_lo, win.g_end_lo + win.res)) / sigma_end
             r_v = (x[n_free:] - 1.0) * np.abs(win.v0[mov]) / v_sig
             return np.concatenate([r_c, r_e, r_v])
+
+        def fun(x: NDArray[np.float64]) -> NDArray[np.float64]:
+            return fun_many(x)[0]
+
+        fun.many = fun_many  # type: ignore[attr-defined]
 
         # the window of each row, for the Jacobian's structure and the HAC ordering
         rows_w = np.concatenate([wind, win.g_window, mov])
@@ -567,7 +594,9 @@ class OutputErrorEstimator:
                 break
             # the first round is short: only to find the windows the plant cannot follow
             nfev = REJECT_NFEV if _round == 0 else self.max_nfev
-            sol, cov, rows_w, mov = self._solve(win, prior, estimate, free, x_prev, speeds, nfev)
+            sol, cov, rows_w, mov = self._solve(
+                win, prior, estimate, free, x_prev, speeds, nfev, need_cov=_round > 0
+            )
             estimate = self._plant(estimate, free, sol.x[: len(free)], prior)
             x_prev = dict(zip(free, sol.x[: len(free)], strict=True))
             speeds.update(zip(win.k0[mov].tolist(), sol.x[len(free) :].tolist(), strict=True))
@@ -634,11 +663,12 @@ class OutputErrorEstimator:
         """
         fun, rows_w, mov = self._residual_fn(win, prior, [], est)
         xv = np.array([speeds.get(int(win.k0[w]), 1.0) for w in mov])
-        costs = []
         combos = ((1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
-        for a, b in combos:
-            win.flank_a[:], win.flank_b[:] = a, b
-            costs.append(np.bincount(rows_w, weights=fun(xv) ** 2, minlength=win.k0.size))
+        n_w = win.k0.size
+        fa = np.array([np.full(n_w, a) for a, _ in combos])
+        fb = np.array([np.full(n_w, b) for _, b in combos])
+        fs = fun.many(np.repeat(xv[None, :], len(combos), axis=0), (fa, fb))  # at once
+        costs = [np.bincount(rows_w, weights=f**2, minlength=n_w) for f in fs]
         best = np.argmin(np.array(costs), axis=0)
         win.flank_a[:] = [combos[k][0] for k in best]
         win.flank_b[:] = [combos[k][1] for k in best]
@@ -654,7 +684,10 @@ class OutputErrorEstimator:
         x_prev: Mapping[str, float],
         speeds: dict[int, float],
         max_nfev: int,
+        need_cov: bool = True,
     ):
+        """One least-squares fit; ``need_cov`` False (the rejection round): no
+        covariance, and no Jacobian after the last evaluation (nothing reads it)."""
         fun, rows_w, mov = self._residual_fn(
             win,
             prior,
@@ -685,10 +718,11 @@ class OutputErrorEstimator:
         col[mov] = np.arange(m)
         r_idx = np.flatnonzero(col[rows_w] >= 0)
         c_idx = n_free + col[rows_w[r_idx]]
-        last: dict[str, Any] = {}
+        last: dict[str, Any] = {"calls": 0}
 
         def f(x: NDArray[np.float64]) -> NDArray[np.float64]:
             last["x"], last["f"] = x.copy(), fun(x)
+            last["calls"] += 1
             return last["f"]
 
         def jac(x: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -696,17 +730,28 @@ class OutputErrorEstimator:
             start speed at once (each touches only its own window's rows)."""
             f0 = last["f"] if "x" in last and np.array_equal(last["x"], x) else fun(x)
             out = np.zeros((f0.size, x.size))
+            if not need_cov and last["calls"] >= max_nfev:
+                return out  # the optimizer stops here (trf evaluates it all the same)
+            xs, hs = [], []
             for k in range(n_free):
                 h = steps[k] * max(1.0, abs(x[k]))
                 h = h if x[k] + h <= hi[k] else -h
                 xp = x.copy()
                 xp[k] += h
-                out[:, k] = (fun(xp) - f0) / h
+                xs.append(xp)
+                hs.append(h)
             if m:
                 h = np.where(x[n_free:] + steps[n_free:] <= hi[n_free:], 1.0, -1.0) * steps[n_free:]
                 xp = x.copy()
                 xp[n_free:] += h
-                d = fun(xp) - f0
+                xs.append(xp)
+            if not xs:
+                return out
+            fs = fun.many(np.array(xs))  # every perturbed plant in one parallel call
+            for k in range(n_free):
+                out[:, k] = (fs[k] - f0) / hs[k]
+            if m:
+                d = fs[n_free] - f0
                 out[r_idx, c_idx] = d[r_idx] / h[c_idx - n_free]
             return out
 
@@ -722,6 +767,8 @@ class OutputErrorEstimator:
             tr_solver="exact",
             verbose=self.verbose,
         )
+        if not need_cov:
+            return sol, None, rows_w, mov
         # HAC: rows in time order (windows sorted), lags over one window's residuals
         order = np.argsort(rows_w, kind="stable")
         jac = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)

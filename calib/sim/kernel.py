@@ -141,7 +141,7 @@ def _forces(P, sg, cg, tg, tma, tmb, mu_a, mu_b, s, thd, acc, ca, cb):
 
 
 @njit(cache=True)
-def _breakaway(P, sg, cg, tg, tu, tma, tmb, ca, cb):
+def _breakaway(P, sg, cg, tg, tu, tma, tmb, ca, cb, forces):
     """Static friction at rest (docs/model.md): the direction in which motion starts, if any.
 
     For each direction s, eq (7) with mu_s must accelerate in s and every flank
@@ -178,6 +178,8 @@ def _breakaway(P, sg, cg, tg, tu, tma, tmb, ca, cb):
                 ta_set = 0.0
             if bad_b:
                 tb_set = 0.0
+    if not forces:  # stuck, and the caller does not use the contact forces
+        return 0.0, ca, cb, 0.0, 0.0
     s = 1.0 if tu >= 0.0 else -1.0
     jt, _ct, rhs, mu_a, mu_b = _coupled(P, sg, cg, tg, tu, tma, tmb, 0.0, s, True, ca, cb)
     na, nb = _forces(P, sg, cg, tg, tma, tmb, mu_a, mu_b, s, 0.0, 0.0, ca, cb)
@@ -185,12 +187,13 @@ def _breakaway(P, sg, cg, tg, tu, tma, tmb, ca, cb):
 
 
 @njit(cache=True)
-def _plant_step(st, frc, P, sg, cg, tg, tu, tma, tmb, dt, n_a, n_b, gap, single):
+def _plant_step(st, frc, P, sg, cg, tg, tu, tma, tmb, dt, n_a, n_b, gap, single, forces):
     """Advance the hybrid plant by ``dt``; ``frc`` receives the signed contact forces.
 
     Contact forces are reported + on a leading flank, - on a trailing flank, 0 free.
     ``sg``, ``cg``, ``tg``: sin, cos, tan of ``P[GAMMA]``, from the caller (once per
-    plant, not per step: they were a third of a step's time).
+    plant, not per step: they were a third of a step's time). ``forces`` False: the
+    caller does not read ``frc`` while the joint is stuck (the state is the same).
     """
     ca = st[X_CA]
     cb = st[X_CB]
@@ -205,7 +208,7 @@ def _plant_step(st, frc, P, sg, cg, tg, tu, tma, tmb, dt, n_a, n_b, gap, single)
             acc = (tu - P[C_TH] * thd) / P[J_TH]
             break
         if thd == 0.0:
-            acc, ca_new, cb_new, na, nb = _breakaway(P, sg, cg, tg, tu, tma, tmb, ca, cb)
+            acc, ca_new, cb_new, na, nb = _breakaway(P, sg, cg, tg, tu, tma, tmb, ca, cb, forces)
             if acc != 0.0:
                 # flanks that push along the motion and cannot keep up are left behind
                 if ca_new != ca:
@@ -539,8 +542,9 @@ def run_kernel(P0, P_rate, K, S, tau_u_fine, noise, cmd_open, out):
             sum_a += tma
             sum_b += tmb
             _plant_step(
-                st, frc, P, psg, pcg, ptg, tau_u_fine[i0 + j], tma, tmb, dt, n_a, n_b, gap, single
-            )
+                st, frc, P, psg, pcg, ptg, tau_u_fine[i0 + j], tma, tmb, dt, n_a, n_b, gap,
+                single, True,
+            )  # fmt: skip
             na_min = min(na_min, frc[0])
             nb_min = min(nb_min, frc[1])
             if st[X_CA] != 1.0:
