@@ -131,15 +131,17 @@ def _onset_time(tc: NDArray, rel: NDArray, dt: float, window: float) -> tuple[fl
     """
     q = float(np.min(np.diff(rel)[np.diff(rel) > 0])) if np.any(np.diff(rel) > 0) else 1.0
     grid = tc[0] - np.linspace(0.0, window, 400)
-    cost = np.full(grid.size, np.inf)
-    for i, g in enumerate(grid):
-        tau = tc - g
-        m = np.vstack([-np.ones_like(tau), 0.5 * tau**2, tau**3 / 6.0]).T
-        coef, *_ = np.linalg.lstsq(m, rel, rcond=None)
-        x0, a, j = coef
-        if not (-1e-9 <= x0 <= q * (1 + 1e-9)) or a < 0 or a + j * tau[-1] < 0:
-            continue
-        cost[i] = float(np.sum((m @ coef - rel) ** 2))
+    # every candidate at once: the minimum-norm least-squares fit by SVD (lstsq's)
+    tau = tc[None, :] - grid[:, None]
+    m = np.stack([-np.ones_like(tau), 0.5 * tau**2, tau**3 / 6.0], axis=-1)
+    u, sv, vt = np.linalg.svd(m, full_matrices=False)
+    cut = np.finfo(float).eps * max(m.shape[1:]) * sv[:, :1]
+    inv = np.divide(1.0, sv, out=np.zeros_like(sv), where=sv > cut)
+    coef = np.einsum("gji,gj,gj->gi", vt, inv, np.einsum("gkj,k->gj", u, rel))
+    x0, a, j = coef.T
+    fit = np.einsum("gkj,gj->gk", m, coef)
+    ok = (-1e-9 <= x0) & (x0 <= q * (1 + 1e-9)) & (a >= 0) & (a + j * tau[:, -1] >= 0)
+    cost = np.where(ok, np.sum((fit - rel) ** 2, axis=1), np.inf)
     if not np.isfinite(cost).any():
         return float(tc[0]), float(window / np.sqrt(12.0))
     best = float(np.min(cost))
