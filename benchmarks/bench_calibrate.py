@@ -11,7 +11,8 @@ simulations) and the rest (the data gate, provenance, atomic write). The
 numba kernel is warmed up before the clock starts (a 1 s simulation), as a
 long-running tool would have it cached. Each format is timed ``--repeats`` times
 (the machine is shared: the best run is the tool's time, the spread is the
-machine's); the table gives the best run's split. Target: 30 s or less.
+machine's); the table gives the best run's split. Target: 30 s or less (issue 6;
+issue 13 asks 45 s or less).
 Results go to benchmarks/RESULTS.md; every random number is seeded.
 
     python benchmarks/bench_calibrate.py --gate [--repeats 3]
@@ -46,7 +47,8 @@ TABLE1 = ROOT / "datasets" / "params" / "paper-table1.yaml"
 WORN = ROOT / "datasets" / "params" / "worn-truth.yaml"
 DURATION_S = 600.0
 PROFILE_SEED, NOISE_SEED = 7, 3
-TARGET_S = 30.0
+TARGET_S = 30.0  # issue 6
+TARGET_13_S = 45.0  # issue 13, deliverable 6
 #: format -> (file name, write_run format)
 FORMATS = {"mcap": ("log.mcap", "json"), "ros2": ("log-ros2.mcap", "ros2"),
            "csv": ("log.csv.gz", None)}  # fmt: skip
@@ -185,7 +187,8 @@ def main() -> None:
                   + ", ".join(f"{k} {s:.2f}" for k, s in split.items()))  # fmt: skip
             rows.append(f"| {name} ({mb:.0f} MB) | {best:.1f} | {cpu:.1f} | {totals} | "
                         + " | ".join(f"{s:.1f}" for s in split.values())
-                        + f" | {res.status} | {'yes' if best <= TARGET_S else 'NO'} |")  # fmt: skip
+                        + f" | {res.status} | {'yes' if best <= TARGET_S else 'NO'} "
+                        + f"| {'yes' if best <= TARGET_13_S else 'NO'} |")  # fmt: skip
     vrows = []
     for fmt, r in results.items():
         v = r.validation
@@ -208,10 +211,10 @@ best of {args.repeats} runs, from the progress callback.
 The machine is shared with other jobs: the spread between runs is theirs; CPU s is the
 process time of the best run (all threads), for comparison with its wall time.
 1-minute load average {load0} at the start, {_loadavg()} at the end (2 cores).
-Target: 30 s or less.
+Target: 30 s or less (issue 6); 45 s or less (issue 13).
 
-| log | best s | its CPU s | all runs s | {" | ".join(SPLIT)} | status | under target |
-| --- | --- | --- | --- | {" | ".join("---" for _ in SPLIT)} | --- | --- |
+| log | best s | its CPU s | all runs s | {" | ".join(SPLIT)} | status | under 30 s | under 45 s |
+| --- | --- | --- | --- | {" | ".join("---" for _ in SPLIT)} | --- | --- | --- |
 {chr(10).join(rows)}
 
 Truth vs estimate per log format (the same samples; std as reported by the estimator):

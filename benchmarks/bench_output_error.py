@@ -51,32 +51,36 @@ def main() -> None:
         t0 = time.perf_counter()
         ls = LeastSquaresEstimator().fit([run], pf.plant)
         t_ls = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        t0, c0, load0 = time.perf_counter(), time.process_time(), os.getloadavg()[0]
         oe = OutputErrorEstimator().fit([run], pf.plant, reference=ls)
-        t_oe = time.perf_counter() - t0
-        times.append((seed, t_ls, t_oe, oe.diagnostics_))
+        t_oe, c_oe = time.perf_counter() - t0, time.process_time() - c0
+        times.append((seed, t_ls, t_oe, oe.diagnostics_, c_oe, load0, os.getloadavg()[0]))
         for n in FITTED:
             v, t = oe.params_[n], getattr(truth, n)
             z = (v - t) / oe.std_[n] if oe.identified_[n] else float("nan")
             sd = 100 * oe.std_[n] / t if oe.identified_[n] else float("nan")
             rows.append((seed, n, oe.identified_[n], 100 * (v / t - 1), sd, z))
-        print(f"seed {seed}: least squares {t_ls:.1f} s, output error {t_oe:.1f} s")
+        print(f"seed {seed}: least squares {t_ls:.1f} s, output error {t_oe:.1f} s "
+              f"(CPU {c_oe:.1f} s, load {load0:.1f} -> {os.getloadavg()[0]:.1f})")  # fmt: skip
     lines = [
         f"`python benchmarks/bench_output_error.py --duration {args.duration:g} --seeds "
         f"{args.seeds}`: a {args.duration / 60:g}-minute closed-loop operation log at 600 Hz "
         "(`Mismatch(mu_ratio=1.15)`: steady slow sliding, the worn joint, Stribeck excess "
         "15 % above the prior's ratio, Table 1 controller, rig sensors). Output error "
         "with its defaults, started from and cross-checked against least squares. "
-        f"Target: the output-error fit in {TARGET_S:g} s or less.",
+        f"Target: the output-error fit in {TARGET_S:g} s or less. The machine (2 cores) is "
+        "shared: CPU s is the fit's process time (both threads), the 1-minute load average "
+        "is taken at the fit's start and end.",
         "",
-        "| seed | least squares (s) | output error (s) | windows (rest / slow) | nfev | "
-        "residual var |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| seed | least squares (s) | output error (s) | its CPU s | load | windows (rest / slow) "
+        "| nfev | residual var |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for seed, t_ls, t_oe, d in times:
+    for seed, t_ls, t_oe, d, c_oe, l0, l1 in times:
         lines.append(
-            f"| {seed} | {t_ls:.1f} | {t_oe:.1f} | {d.get('windows')} ({d.get('windows_at_rest')}"
-            f" / {d.get('windows_slow')}) | {d.get('optimizer', {}).get('nfev')} | "
+            f"| {seed} | {t_ls:.1f} | {t_oe:.1f} | {c_oe:.1f} | {l0:.1f} / {l1:.1f} | "
+            f"{d.get('windows')} ({d.get('windows_at_rest')} / {d.get('windows_slow')}) | "
+            f"{d.get('optimizer', {}).get('nfev')} | "
             f"{d.get('residual_var_crossings', float('nan')):.2f} |"
         )
     lines += [
@@ -88,7 +92,7 @@ def main() -> None:
         lines.append(
             f"| {seed} | `{n}` | {'yes' if ok else 'no'} | {err:+.2f} | {sd:.2f} | {z:+.2f} |"
         )
-    worst = max(t for _, _, t, _ in times)
+    worst = max(t[2] for t in times)
     zs = np.array([z for *_, z in rows if np.isfinite(z)])
     verdict = "meets" if worst <= TARGET_S else "misses"
     load = os.getloadavg()[0]  # the machine is shared: how busy it was

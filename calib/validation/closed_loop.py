@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
+import threading
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
@@ -122,6 +123,23 @@ def _inputs(logs: Sequence[Run], replay_s: float) -> list[tuple[str, Callable, f
     return out
 
 
+class _Memo:
+    """A profile evaluated once per time grid: every draw and both files simulate the
+    same input on the same grid (the user torque at 12 kHz, a fifth of a short run)."""
+
+    def __init__(self, profile: Callable) -> None:
+        self.profile = profile
+        self.lock = threading.Lock()
+        self.t: NDArray[np.float64] | None = None
+        self.v: NDArray[np.float64] | None = None
+
+    def __call__(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
+        with self.lock:
+            if self.t is None or self.t.shape != t.shape or not np.array_equal(self.t, t):
+                self.t, self.v = t.copy(), np.asarray(self.profile(t), dtype=np.float64)
+            return self.v.copy()
+
+
 def _workers() -> int:
     """Simulations run at once: the cores this process may use."""
     try:
@@ -165,7 +183,9 @@ def validate(candidate: ParameterFile, plant: PlantParams,
         # measured backlash and end-float kept)
         here = plant.with_values(**{n: getattr(current.plant, n) for n in ESTIMATED})
         plants += draw_plants(here, cov, cov_names, max(1, draws // 4), seed + 7919)
-    inputs = _inputs(logs, replay_s)
+    inputs = [
+        (name, _Memo(profile), duration) for name, profile, duration in _inputs(logs, replay_s)
+    ]
     files = [("new", candidate)] + ([("old", current)] if current is not None else [])
     total, done = len(plants) * len(inputs) * len(files), 0
     checks: dict[str, dict[str, list[RunCheck]]] = {f: {n: [] for n, _, _ in inputs}
