@@ -305,3 +305,30 @@ def test_frozen_parameters_are_drawn_with_their_prior_std(table1):
     assert np.std(x) == pytest.approx(0.2 * mean.J_theta, rel=0.10)
     # without the frozen std it would stay at the file's value
     assert all(p.J_theta == mean.J_theta for p in draw_plants(mean, cov, names, 20, seed=3))
+
+
+def test_motion_against_the_user_is_judged_with_the_runs_own_deadband():
+    """Issue 17 item 5: a file may set controller.deadband, which the simulation uses;
+    the criterion used a fixed 0.05 N m, so a run was judged with another deadband."""
+    from types import SimpleNamespace
+
+    import pandas as pd
+
+    from calib.sim.config import ControlExtras, SimConfig
+
+    n = 600
+    t = np.arange(n) / 600.0
+    truth = pd.DataFrame({
+        "t": t, "theta_dot_true": np.full(n, 0.01), "tau_u_true": np.full(n, -0.1),
+        "F_Na_min": np.ones(n), "F_Nb_min": np.ones(n),
+        "tau_m_alpha_true": np.zeros(n), "tau_m_beta_true": np.zeros(n),
+    })  # fmt: skip
+
+    def run(deadband: float):
+        return SimpleNamespace(truth=truth, tracking_error=np.zeros(n), config=SimConfig(),
+                               extras=ControlExtras(deadband=deadband))  # fmt: skip
+
+    # 0.01 rad/s for 1 s against a user pushing 0.1 N m the other way
+    assert any("against the user" in v for v in check_run(run(0.05), 0.4).violations)
+    # with a 0.2 N m deadband that push is inside it: the controller holds, not resists
+    assert not any("against the user" in v for v in check_run(run(0.2), 0.4).violations)

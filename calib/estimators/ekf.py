@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 
 from calib.estimators.derivatives import differentiate, position_source
 from calib.io.run import Run
+from calib.model.mechanics import STRIBECK_SPEED
 from calib.model.params import PlantParams
 
 TRACKED = ("mu_d_alpha", "mu_d_beta", "C_alpha", "C_beta")
@@ -155,7 +156,7 @@ class DriftEKF:
     rw_mu: float = 2e-4
     rw_c: float = 2e-6
     accel_sigma: float = 0.05
-    min_speed: float = 0.011
+    min_speed: float = STRIBECK_SPEED
     initial_std: dict[str, float] = field(default_factory=lambda: dict(INITIAL_STD))
     consider_std: dict[str, float] = field(default_factory=dict)
 

@@ -42,6 +42,7 @@ from calib.estimators.parameters import prior_std as default_prior_std
 from calib.estimators.quantization import coarsen
 from calib.estimators.sliding import WINDOW_S, stick_slip
 from calib.io.run import Run
+from calib.model.mechanics import STRIBECK_SPEED
 from calib.model.params import ParameterFile, PlantParams
 
 ACF_LAGS = 25  # lags (in used samples) of the residual correlation diagnostics
@@ -166,7 +167,7 @@ class LeastSquaresEstimator:
     stop_guard_s: float = 0.1
     max_rel_std: float = 0.25
     max_rel_std_of: dict[str, float] = field(default_factory=lambda: dict(MAX_REL_STD))
-    stribeck_speed: float = 0.011
+    stribeck_speed: float = STRIBECK_SPEED
     frozen: tuple[str, ...] = ()
     cross_validate: bool = True
     quantization_check: bool = True

@@ -21,6 +21,10 @@ from calib.model.params import PlantParams
 
 FloatOrArray = float | NDArray[np.float64]
 
+#: rad/s of link speed above which the Stribeck excess of Table 1's curve is below
+#: 0.5 % of mu_d: "sliding at mu_d" for the estimators and the validation criteria
+STRIBECK_SPEED = 0.011
+
 
 def mu_stribeck(v: ArrayLike, mu_s: float, mu_d: float, epsilon: float, gamma: float):
     """Stribeck friction coefficient (docs/model.md eq 4/5, exponent sign corrected).

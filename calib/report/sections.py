@@ -677,11 +677,11 @@ def static_section(inp: Inputs) -> Section:
 def _simulate_eq21(plant: PlantParams, pf: ParameterFile, single: bool, seed: int) -> dict:
     from calib.sim.config import SimConfig
     from calib.sim.simulate import simulate
-    from calib.validation.closed_loop import EQ21_S, RELEASE_S, eq21_then_release
+    from calib.validation.closed_loop import EQ21_S, HOLD_S, eq21_then_release
     from calib.validation.criteria import MOVING, check_run
 
     res = simulate(
-        plant, pf, eq21_then_release, EQ21_S + RELEASE_S, SimConfig(single_worm=single), seed=seed
+        plant, pf, eq21_then_release, EQ21_S + HOLD_S, SimConfig(single_worm=single), seed=seed
     )
     tr = res.truth
     c = check_run(res, pf.controller.torque_limit)

@@ -35,12 +35,12 @@ from calib.model.params import ParameterFile, PlantParams
 from calib.sim.config import SimConfig
 from calib.sim.profiles import eq21, replay
 from calib.sim.simulate import simulate
-from calib.validation.criteria import DEADBAND, PAPER_ERROR, RunCheck, check_run
-from calib.validation.data_gate import GateResult
+from calib.validation.criteria import PAPER_ERROR, RunCheck, check_run
+from calib.validation.data_gate import USER_MIN, GateResult
 from calib.validation.draws import draw_plants, with_frozen
 
 EQ21_S = 4 * np.pi * 2  # s: two periods of eq (21)
-RELEASE_S = 3.0  # s of zero user torque after eq (21): the joint must stop and stay
+HOLD_S = 3.0  # s of zero user torque after eq (21): the joint must stop and stay
 
 
 def eq21_then_release(t: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -110,10 +110,10 @@ def with_gate(v: ValidationResult, gate: GateResult) -> ValidationResult:
 
 
 def _inputs(logs: Sequence[Run], replay_s: float) -> list[tuple[str, Callable, float]]:
-    out: list[tuple[str, Callable, float]] = [("eq21", eq21_then_release, EQ21_S + RELEASE_S)]
+    out: list[tuple[str, Callable, float]] = [("eq21", eq21_then_release, EQ21_S + HOLD_S)]
     for i, run in enumerate(logs):
         d = run.data
-        if np.max(np.abs(d["tau_u"].to_numpy())) < 2 * DEADBAND:
+        if np.max(np.abs(d["tau_u"].to_numpy())) < USER_MIN:
             continue  # no user in this log (a breakaway or static test): nothing to replay
         t = d["t"].to_numpy()
         keep = t - t[0] <= replay_s

@@ -4,7 +4,7 @@
   1.5e-3 rad, after the first ``settle_s`` (the controller's filters start at
   zero);
 - no motion against the user: no episode of motion (faster than ``MOVING``)
-  opposite to a user torque above the deadband that travels more than
+  opposite to a user torque above the run's deadband that travels more than
   ``AGAINST_RAD`` (a one-period overshoot while a fast reversal decelerates
   travels ~1e-6 rad, which no user can feel);
 - no motion without the user: moving while the user's torque has been zero
@@ -24,15 +24,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from calib.model.mechanics import STRIBECK_SPEED
 from calib.sim.simulate import SimResult
 
 PAPER_ERROR = 1.5e-3  # rad, Fig 7 / docs/model.md
 MOVING = 1e-4  # rad/s of link speed: "moving"
-FAST = 0.011  # rad/s: friction within 0.5 % of mu_d (as the LS estimator's stribeck_speed)
+FAST = STRIBECK_SPEED  # rad/s: friction within 0.5 % of mu_d
 AGAINST_RAD = 1e-5  # rad travelled against the user in one episode
 SLOW_LOSS_ALLOWED = 0.05  # fraction of slow moving periods a flank may lag
 RELEASE_S = 0.5  # s after the user lets go by which the joint must be still
-DEADBAND = 0.05  # N m of user torque (the controller's deadband)
 NO_USER = 1e-3  # N m: the user has let go
 
 
@@ -67,7 +67,8 @@ def check_run(res: SimResult, torque_limit: float, settle_s: float = 1.0,
         k = int(np.argmax(np.abs(res.tracking_error) * late))
         out.append(f"tracking error {err:.2e} rad >= {max_error:.1e} at t = {t[k]:.2f} s")
     dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
-    against = moving & (np.abs(tu) > DEADBAND) & (np.sign(w) == -np.sign(tu))
+    # the deadband the run's controller used (a file may set controller.deadband)
+    against = moving & (np.abs(tu) > res.extras.deadband) & (np.sign(w) == -np.sign(tu))
     if against.any():
         # travel per contiguous episode
         start = np.flatnonzero(np.diff(np.r_[0, against.astype(int)]) == 1)

@@ -65,7 +65,7 @@ from calib.estimators.least_squares import (
 from calib.estimators.sliding import stick_slip
 from calib.io.run import Run
 from calib.model.params import PlantParams
-from calib.validation.criteria import DEADBAND
+from calib.sim.config import ControlExtras
 
 HOLDOUT = 0.3  # fraction of each segment held out of the fit (its end)
 MIN_SPLIT_SAMPLES = 200  # a shorter segment is not split: it all goes to the fit
@@ -89,10 +89,15 @@ STRIBECK_FLOOR = 2.0
 SELECTION = {"sigma_s": SIGMA_S, "decimate": 1, "max_samples_per_run": 0, "min_speed": MIN_SPEED}
 
 
+#: N m of |tau_u| a log must reach to be a log of use: twice the default deadband (a
+#: test log without a user, such as a breakaway test, stays at its noise)
+USER_MIN = 2 * ControlExtras().deadband
+
+
 def has_user(run: Run) -> bool:
-    """A log of use (a user's torque above twice the deadband), not a test without one."""
+    """A log of use (a user's torque above ``USER_MIN``), not a test without one."""
     d = run.data
-    return "tau_u" in d and bool(np.max(np.abs(d["tau_u"].to_numpy())) >= 2 * DEADBAND)
+    return "tau_u" in d and bool(np.max(np.abs(d["tau_u"].to_numpy())) >= USER_MIN)
 
 
 def split_holdout(run: Run, holdout: float = HOLDOUT) -> tuple[Run, Run | None]:
