@@ -302,3 +302,64 @@ def test_table1_drive_is_self_locking() -> None:
         assert mu_s > TG  # the same statement: friction angle above the lead angle
         # and it stays self-locking while sliding (mu_d > tan g as well)
         assert m.self_locking_factor(getattr(P, f"mu_d_{worm}"), G) < 0.0
+
+
+def _random_states(n: int, seed: int):
+    """Random plants and link states around Table 1 (seeded)."""
+    rng = np.random.default_rng(seed)
+    base = PlantParams()
+    out = []
+    for _ in range(n):
+        f = rng.uniform(0.7, 1.3, size=6)
+        p = base.with_values(mu_s_alpha=base.mu_s_alpha * f[0], mu_d_alpha=base.mu_d_alpha * f[1],
+                             mu_s_beta=base.mu_s_beta * f[2], mu_d_beta=base.mu_d_beta * f[3],
+                             C_alpha=base.C_alpha * f[4], epsilon=base.epsilon * f[5])  # fmt: skip
+        thd = rng.choice([-1, 1]) * 10 ** rng.uniform(-3, 0)
+        u = (rng.uniform(-2, 2), rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3))
+        out.append((p, thd, rng.uniform(-5, 5), u))
+    return out
+
+
+def test_the_kernels_contact_forces_are_the_mechanics_ones():
+    """Issue 17 item 4: the kernel compiles mechanics.normal_force; pinned over random
+    states against contact_forces_of (the vectorised one the estimators use)."""
+    from calib.sim import kernel as kn
+    from calib.sim.simulate import plant_vector
+
+    for p, thd, acc, (_tu, ta, tb) in _random_states(200, 1):
+        g = p.gamma
+        v = m.worm_speed(abs(thd), p.r_theta, g)
+        mu_a = float(m.mu_stribeck(v, p.mu_s_alpha, p.mu_d_alpha, p.epsilon, g))
+        mu_b = float(m.mu_stribeck(v, p.mu_s_beta, p.mu_d_beta, p.epsilon, g))
+        s = float(np.sign(thd))
+        na, nb = kn._forces(plant_vector(p), np.sin(g), np.cos(g), np.tan(g), ta, tb, mu_a,
+                            mu_b, s, thd, acc, 1.0, 1.0)  # fmt: skip
+        fa, fb = m.contact_forces_of(p, ta, tb, thd, acc)
+        assert na == pytest.approx(float(fa), rel=1e-12, abs=1e-9)
+        assert nb == pytest.approx(float(fb), rel=1e-12, abs=1e-9)
+
+
+def test_the_ekfs_scalar_eq7_is_the_mechanics_one():
+    """Issue 17 item 4: the EKF's float-only eq (7) (per-sample speed) is pinned over
+    random states to J_T_of, C_T_of and link_torque_of."""
+    from calib.estimators.ekf import _Model
+
+    for p, thd, _acc, u in _random_states(200, 2):
+        s = float(np.sign(thd))
+        a = _Model(p).accel(thd, s, u, p.mu_d_alpha, p.mu_d_beta, p.C_alpha, p.C_beta,
+                            p.mu_s_alpha - p.mu_d_alpha, p.mu_s_beta - p.mu_d_beta,
+                            p.epsilon)  # fmt: skip
+        rhs = m.link_torque_of(p, *u, thd)
+        want = (rhs - m.C_T_of(p, thd) * thd) / m.J_T_of(p, thd)
+        assert a == pytest.approx(float(want), rel=1e-10)
+
+
+def test_single_worm_contact_is_the_resisting_flank():
+    """The single-worm rig's alpha flank against the motion (sigma = -s). The drive is
+    self-locking (mu > tan gamma), so that flank is loaded when the worm's torque drives
+    the motion (its sign along s) and lifts when the torque holds it back."""
+    p = PlantParams()
+    assert p.mu_d_alpha > np.tan(p.gamma)
+    for s in (1.0, -1.0):
+        assert m.contact_force_single_of(p, s * 0.1, s * 0.05, 0.0, s) > 0
+        assert m.contact_force_single_of(p, -s * 0.1, s * 0.05, 0.0, s) < 0

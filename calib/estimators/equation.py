@@ -70,19 +70,8 @@ def terms(p: PlantParams, x: Samples) -> dict[str, NDArray[np.float64]]:
 
 def contact_ok(p: PlantParams, x: Samples) -> NDArray[np.bool_]:
     """Both flanks loaded under ``p`` (eqs 1/3); on a single-worm rig the alpha flank."""
-    s = x.s
-    if x.single:
-        # the flank that resists the motion, sigma = -s (docs/simulator.md, section 1)
-        k = p.r_theta / np.tan(p.gamma)
-        v = m.worm_speed(np.abs(x.theta_dot), p.r_theta, p.gamma)
-        mu = m.mu_stribeck(v, p.mu_s_alpha, p.mu_d_alpha, p.epsilon, p.gamma)
-        f = (
-            x.tau_m_alpha / p.r_alpha
-            - p.J_alpha / p.r_alpha**2 * x.theta_ddot * k
-            - (p.C_alpha / p.r_alpha**2 * x.theta_dot * k)
-        )
-        sigma = -s
-        n = sigma * f / (np.sin(p.gamma) + sigma * mu * s * np.cos(p.gamma))
+    if x.single:  # the flank that resists the motion (docs/model.md, single-worm rig)
+        n = m.contact_force_single_of(p, x.tau_m_alpha, x.theta_dot, x.theta_ddot, x.s)
         return n > 0.0
     na, nb = m.contact_forces_of(p, x.tau_m_alpha, x.tau_m_beta, x.theta_dot, x.theta_ddot)
     return (na > 0.0) & (nb > 0.0)

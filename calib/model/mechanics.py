@@ -54,6 +54,23 @@ def delta_sc(mu: ArrayLike, s: ArrayLike, sin_g: float, cos_g: float, sigma: Arr
     return (sin_g + sm * cos_g) / (cos_g - sm * sin_g)
 
 
+def normal_force(tau, j_w, c_w, r_w, r_theta, sin_g, cos_g, tan_g, mu, sigma, s, theta_dot,
+                 theta_ddot):  # fmt: skip
+    """Normal force (N) on a worm flank of orientation ``sigma`` in rigid contact (eqs 1/3).
+
+    The worm's axial force balance: its motor force ``tau / r_w`` less its inertia and
+    damping at the surface speed ``x = theta r_theta / tan g``, over the flank's
+    ``sin g + sigma mu s cos g``. ``sigma = +1`` for alpha's leading flank, ``-1`` for
+    beta's (or alpha's trailing flank on a single-worm rig). Floats or arrays; the
+    simulator compiles this same function.
+    """
+    k = r_theta / tan_g
+    xd = theta_dot * k
+    xdd = theta_ddot * k
+    f = tau / r_w - (j_w / r_w**2) * xdd - (c_w / r_w**2) * xd
+    return sigma * f / (sin_g + sigma * mu * s * cos_g)
+
+
 def reflected(
     q_theta: float,
     q_alpha: float,
@@ -173,17 +190,30 @@ def contact_forces_of(
     """
     d = _direction(theta_dot, s)
     tg, sg, cg = np.tan(p.gamma), np.sin(p.gamma), np.cos(p.gamma)
-    xd = np.asarray(theta_dot) * p.r_theta / tg
-    xdd = np.asarray(theta_ddot) * p.r_theta / tg
-    mu_a = mu_stribeck(xd, p.mu_s_alpha, p.mu_d_alpha, p.epsilon, p.gamma)
-    mu_b = mu_stribeck(xd, p.mu_s_beta, p.mu_d_beta, p.epsilon, p.gamma)
-    f_a = np.asarray(tau_m_alpha) / p.r_alpha
-    f_b = np.asarray(tau_m_beta) / p.r_beta
-    m_a, m_b = p.J_alpha / p.r_alpha**2, p.J_beta / p.r_beta**2
-    c_a, c_b = p.C_alpha / p.r_alpha**2, p.C_beta / p.r_beta**2
-    f_na = (f_a - m_a * xdd - c_a * xd) / (sg + mu_a * d * cg)
-    f_nb = (m_b * xdd + c_b * xd - f_b) / (sg - mu_b * d * cg)
+    thd, thdd = np.asarray(theta_dot), np.asarray(theta_ddot)
+    v = worm_speed(thd, p.r_theta, p.gamma)
+    mu_a = mu_stribeck(v, p.mu_s_alpha, p.mu_d_alpha, p.epsilon, p.gamma)
+    mu_b = mu_stribeck(v, p.mu_s_beta, p.mu_d_beta, p.epsilon, p.gamma)
+    f_na = normal_force(np.asarray(tau_m_alpha), p.J_alpha, p.C_alpha, p.r_alpha, p.r_theta,
+                        sg, cg, tg, mu_a, 1.0, d, thd, thdd)  # fmt: skip
+    f_nb = normal_force(np.asarray(tau_m_beta), p.J_beta, p.C_beta, p.r_beta, p.r_theta,
+                        sg, cg, tg, mu_b, -1.0, d, thd, thdd)  # fmt: skip
     return f_na, f_nb
+
+
+def contact_force_single_of(p: PlantParams, tau_m_alpha: ArrayLike, theta_dot: ArrayLike,
+                            theta_ddot: ArrayLike, s: ArrayLike) -> FloatOrArray:  # fmt: skip
+    """Single-worm rig: normal force (N) on the alpha flank that resists the motion.
+
+    That flank's orientation is ``sigma = -s`` (docs/model.md, single-worm rig).
+    """
+    s = np.asarray(s, dtype=float)
+    thd = np.asarray(theta_dot)
+    v = worm_speed(np.abs(thd), p.r_theta, p.gamma)
+    mu = mu_stribeck(v, p.mu_s_alpha, p.mu_d_alpha, p.epsilon, p.gamma)
+    return normal_force(np.asarray(tau_m_alpha), p.J_alpha, p.C_alpha, p.r_alpha, p.r_theta,
+                        np.sin(p.gamma), np.cos(p.gamma), np.tan(p.gamma), mu, -s, s, thd,
+                        np.asarray(theta_ddot))  # fmt: skip
 
 
 def self_locking_factor(mu_s: float, gamma: float) -> float:

@@ -32,6 +32,7 @@ from calib.model import mechanics
 _mu = njit(cache=True)(mechanics.mu_stribeck_c)
 _delta = njit(cache=True)(mechanics.delta_sc)
 _reflected = njit(cache=True)(mechanics.reflected_t)
+_normal_force = njit(cache=True)(mechanics.normal_force)
 
 # --- plant / controller-estimate vector layout (PlantParams order) ---------
 J_TH, J_A, J_B, C_TH, C_A, C_B, R_TH, R_A, R_B, GAMMA = range(10)
@@ -121,12 +122,8 @@ def _coupled(P, sg, cg, tg, tu, tma, tmb, thd, s, static, ca, cb):
 
 @njit(cache=True)
 def _normal(P, sg, cg, tg, tau, jw, cw, rw, mu, sigma, s, thd, acc):
-    """Normal force (N) on a flank of orientation ``sigma`` in rigid contact (eqs 1/3)."""
-    k = P[R_TH] / tg
-    xd = thd * k
-    xdd = acc * k
-    f = tau / rw - (jw / rw**2) * xdd - (cw / rw**2) * xd
-    return sigma * f / (sg + sigma * mu * s * cg)
+    """Normal force (N) on a flank of orientation ``sigma`` (mechanics.normal_force)."""
+    return _normal_force(tau, jw, cw, rw, P[R_TH], sg, cg, tg, mu, sigma, s, thd, acc)
 
 
 @njit(cache=True)
