@@ -95,8 +95,14 @@ def quantized():
 
 @pytest.fixture(scope="module")
 def loose(quantized):
-    """The same log with the dampings kept at any std up to 25 %: the checks' refits."""
-    est = LeastSquaresEstimator(max_rel_std_of={}).fit([quantized.run_], PlantParams())
+    """The same log with the dampings kept at any std up to 25 %: the checks' refits.
+
+    Without the regressor-noise term, whose pull freezes C_beta on this log (relative
+    std 0.45): the checks below compare both dampings' timing and quantization shifts.
+    """
+    est = LeastSquaresEstimator(max_rel_std_of={}, noise_bias=False).fit(
+        [quantized.run_], PlantParams()
+    )
     est.run_ = quantized.run_
     return est
 
@@ -155,7 +161,7 @@ def test_quantization_check_adds_a_systematic_std(loose):
     q = quantized.diagnostics_["quantization"]
     assert q["applied"]
     plain = LeastSquaresEstimator(
-        quantization_check=False, timing_check=False, max_rel_std_of={}
+        quantization_check=False, timing_check=False, max_rel_std_of={}, noise_bias=False
     ).fit([quantized.run_], PlantParams())
     # a parameter the coarser fit loses rests on resolution (shift None); the others
     # carry the systematic part
@@ -182,7 +188,7 @@ def test_timing_check_adds_the_whole_shift(loose):
     shifted = LeastSquaresEstimator(
         quantization_check=False, timing_check=False,
         cross_validate=False, method_bias=False, timing_shift=0.5, max_rel_std_of={},
-        frozen=tuple(n for n, ok in quantized.identified_.items() if not ok),
+        noise_bias=False, frozen=tuple(n for n, ok in quantized.identified_.items() if not ok),
     ).fit([quantized.run_], PlantParams())  # fmt: skip
     for name in ("C_alpha", "C_beta"):
         d = quantized.params_[name] - shifted.params_[name]
@@ -263,6 +269,7 @@ def test_consider_covariance_names_the_frozen_parameter():
         timing_check=False,
         cross_validate=False,
         method_bias=False,
+        noise_bias=False,
         frozen=frozen,
     )
     ls = est.fit([res.run], table1.plant)  # fmt: skip
@@ -328,3 +335,32 @@ def test_pooled_logs_stay_within_3_std(position_source):
             assert abs(err) < 3 * out["std"][name], (name, err, out["std"][name])
         else:
             assert out["frozen_std"][name] > 0.0
+
+
+def test_hac_lags_span_the_filter_whatever_the_rate():
+    """Issue 17 item 5: the Newey-West lag count follows the run's period (4 sigma_s)."""
+    res = simulate(WORN, ParameterFile(), excitation(30.0, 2), 30.0,
+                   SimConfig(quantize=False), seed=5)  # fmt: skip
+    slow = dataclasses.replace(res.run, data=res.run.data.iloc[::2].reset_index(drop=True))
+    assert slow.period == pytest.approx(2 * res.run.period)
+    spans = []
+    for run in (res.run, slow):
+        est = LeastSquaresEstimator(min_speed=0.004, quantization_check=False,
+                                    timing_check=False, cross_validate=False)  # fmt: skip
+        d = est.fit([run], PlantParams()).diagnostics_
+        step = d["hac_lag_s"] / d["hac_lags"]  # one kept sample, s
+        assert 4 * est.sigma_s <= d["hac_lag_s"] < 4 * est.sigma_s + step
+        spans.append(d["hac_lag_s"])
+    assert spans[1] == pytest.approx(spans[0], rel=0.15)
+
+
+def test_regressor_noise_pulls_towards_zero(fitted, quantized):
+    """docs/estimators.md, "Noise in the regressors": the first-order errors-in-variables
+    pull of the encoders' counts shrinks |J_T|, so the worm inertias' pull is negative
+    on the rig's encoders, negligible without quantization, and inside the std."""
+    pull = quantized.diagnostics_["regressor_noise"]
+    for name in ("J_alpha", "J_beta"):
+        assert pull[name] < 0.0, name
+        assert abs(pull[name]) <= quantized.std_[name], name
+    for name, b in fitted.diagnostics_["regressor_noise"].items():
+        assert abs(b) < 1e-3 * abs(fitted.params_[name]), name

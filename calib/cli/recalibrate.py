@@ -7,16 +7,13 @@ from typing import Annotated, Any
 
 import typer
 
+from calib.cli.jobopts import DrawsOpt, EstimatorOpt, JsonOpt, MinChangeOpt, SeedOpt, TrackingOpt
 from calib.cli.jsonout import dumps
 from calib.cli.logopts import TimeOpt, mapping_for
 from calib.cli.progress import progress_bar
-from calib.jobs.history import History, HistoryError
+from calib.jobs.history import History, HistoryError, default_db
 from calib.jobs.recalibrate import EXIT_BAD_CONFIG, recalibrate
 from calib.validation.criteria import PAPER_ERROR
-
-
-def _default_db(params: Path) -> Path:
-    return params.with_name(params.name.split(".")[0] + ".history.sqlite")
 
 
 def recalibrate_command(
@@ -26,17 +23,13 @@ def recalibrate_command(
         Path | None, typer.Option(help="history database (default: beside --params)")
     ] = None,
     map: Annotated[Path | None, typer.Option("--map", help="mapping file (YAML)")] = None,
-    min_change: Annotated[
-        float, typer.Option(help="update when a parameter moved by more std than this")
-    ] = 3.0,
-    tracking_threshold: Annotated[
-        float, typer.Option(help="update when logged max |theta_d - theta| exceeds this, rad")
-    ] = PAPER_ERROR,
-    estimator: Annotated[str, typer.Option(help="ls, ekf or both")] = "ls",
-    draws: Annotated[int, typer.Option(help="validation plants drawn")] = 20,
+    min_change: MinChangeOpt = 3.0,
+    tracking_threshold: TrackingOpt = PAPER_ERROR,
+    estimator: EstimatorOpt = "ls",
+    draws: DrawsOpt = 20,
     report: Annotated[Path | None, typer.Option(help="write a report here")] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
-    seed: Annotated[int, typer.Option(help="seed of draws and sensor noise")] = 0,
+    as_json: JsonOpt = False,
+    seed: SeedOpt = 0,
     quiet: Annotated[bool, typer.Option("--quiet", help="no progress bars")] = False,
     node: Annotated[
         str | None, typer.Option(help="node of --params to recalibrate (default: its only one)")
@@ -49,7 +42,7 @@ def recalibrate_command(
     needed but failed validation (alert); 2 bad configuration; 3 another job holds
     the lock on this parameter file.
     """
-    db = db or _default_db(params)
+    db = db or default_db(params)
     map = mapping_for(map, time, EXIT_BAD_CONFIG)  # type: ignore[assignment]
     with progress_bar(quiet) as bar:
         r = recalibrate(logs, params, db, map, min_change, tracking_threshold, estimator,
@@ -57,7 +50,7 @@ def recalibrate_command(
     if report is not None and r.calibration is not None and r.calibration.validation:
         from calib.cli.calibrate import _write_report
 
-        _write_report(r.calibration, report, db=db)
+        _write_report(r.calibration, report, db=db, quiet=quiet)
     if as_json:
         typer.echo(dumps(r.as_dict()))
     else:
@@ -77,15 +70,22 @@ def history_rows(db: Path, param: str | None = None) -> dict[str, Any]:
         jobs = h.jobs()
         est = h.estimates(param=param, scope="batch")
         logs = h.logs()
-    return {"jobs": jobs, "estimates": est, "logs": logs}
+        versions = [{k: v for k, v in f.items() if k != "content"} for f in h.param_files()]
+    return {"jobs": jobs, "estimates": est, "logs": logs, "versions": versions}
 
 
 def history_command(
     db: Annotated[Path, typer.Option(help="history database")],
     param: Annotated[str | None, typer.Option(help="only this parameter")] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
-    """Past recalibration jobs and estimates per parameter; updates marked with '*'."""
+    """Past recalibration jobs, parameter file versions and estimates per parameter.
+
+    Updates are marked with '*'. Each version (a file a job replaced or wrote) has a
+    number N for 'calib rollback --to N'.
+
+    Exit codes: 0 listed; 2 bad input: no such database, or not one of this tool's.
+    """
     if not db.exists():
         typer.echo(f"error: {db}: no such history database", err=True)
         raise typer.Exit(EXIT_BAD_CONFIG)
@@ -101,6 +101,12 @@ def history_command(
     for j in rows["jobs"]:
         mark = "*" if j["decision"] == "updated" else " "
         typer.echo(f"{j['id']:>4}{mark}{j['started_utc']:<21} {j['decision']:<18} {j['reason']}")
+    if rows["versions"]:
+        typer.echo("\nparameter file versions ('calib rollback --params P --to N' restores one)")
+        typer.echo(f"  {'N':>4} {'job':>4} {'started (UTC)':<21} {'role':<9} {'sha256':<12} path")
+        for f in rows["versions"]:
+            typer.echo(f"  {f['version']:>4} {f['job_id']:>4} {f['started_utc']:<21} "
+                       f"{f['role']:<9} {f['sha256'][:12]:<12} {f['path']}")  # fmt: skip
     by_param: dict[str, list[dict]] = {}
     for e in rows["estimates"]:
         by_param.setdefault(e["param"], []).append(e)
