@@ -120,3 +120,25 @@ def test_R6_a_file_name_that_is_not_utf8_is_stored_safely(tmp_path):
     assert r.exit_code in (0, 1) and r.new_logs == [str(odd)], r.reason
     with History(db) as h:
         assert [Path(g["path"]).name for g in h.logs()] == ["day\\xff.csv.gz"]
+
+
+def test_R4_R5_odd_entries_in_the_logs_folder_are_skipped_and_named(tmp_path):
+    """A symlink loop, a dangling link and a FIFO named like a log: each skipped with its
+    reason, never a hang or an aborted job; the good log is processed."""
+    import os
+
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    good = logs / "day0.csv.gz"
+    shutil.copyfile(DATASETS / "logs" / "worn-eq21.csv.gz", good)
+    (logs / "loop.csv").symlink_to(logs / "loop.csv")
+    (logs / "dangling.mcap").symlink_to(tmp_path / "gone.mcap")
+    os.mkfifo(logs / "pipe.csv")
+    params = tmp_path / "joint.yaml"
+    shutil.copyfile(WORN, params)
+    r = recalibrate(logs, params, tmp_path / "h.sqlite", draws=2)
+    assert r.exit_code in (0, 1) and r.new_logs == [str(good)], r.reason
+    assert sorted(Path(s["file"]).name for s in r.skipped) == [
+        "dangling.mcap", "loop.csv", "pipe.csv"]  # fmt: skip
+    for s in r.skipped:
+        assert "\n" not in s["error"] and s["error"].startswith(s["file"])
