@@ -23,15 +23,16 @@ from calib.io.run import CHANNEL_UNITS
 MIN_RATE_HZ = 1.0
 MAX_RATE_HZ = 100_000.0
 
-#: Samples (rows, or messages per channel) one log may hold: 1 hour at 1 kHz, or
-#: 100 minutes at the paper's 600 Hz. A day of logging is many files (the scheduled
-#: job reads a folder of them): a day at 600 Hz in one file would be 52 M samples,
-#: 3 GB of float64 for 8 channels. A CSV at the limit loads in about 500 MB
-#: (benchmarks/RESULTS.md, "Log ingest" and "Robustness").
-MAX_ROWS = 3_600_000
+#: Samples (rows, or messages per channel) one log may hold: 1 hour at the paper's
+#: 600 Hz, 2 % to spare. Issue 16 bounds reading any input to about 500 MB, and a
+#: 1-hour 600 Hz log (2.16 M samples) is the largest the benchmarks read: 572 MiB as
+#: MCAP (benchmarks/RESULTS.md, "Log ingest"); 3.6 M samples would be about 1 GB. A
+#: day of logging is many files (the scheduled job reads a folder of them): a day at
+#: 600 Hz in one file would be 52 M samples.
+MAX_ROWS = 2_200_000
 
-#: Bytes of one log file (compressed size for .csv.gz, .mcap, .db3): 3.6 M rows of
-#: all 11 channels as ``repr`` floats are about 750 MB of CSV.
+#: Bytes of one log file (compressed size for .csv.gz, .mcap, .db3): 2.2 M rows of
+#: all 11 channels as ``repr`` floats are about 460 MB of CSV.
 MAX_LOG_BYTES = 1 << 30
 
 #: Characters of one CSV line (header, metadata or data row); a row of 11 floats
