@@ -301,6 +301,22 @@ def _decompress(path: Path, chunk: Chunk, where: int) -> bytes:
     return data
 
 
+def _other_record(buf: bytes, pos: int, end: int, channels: _Channels) -> int:
+    """Skip a chunk's non-message record at ``pos``, defining it if a schema or channel.
+
+    Returns the offset after it. Raises ValueError for a record past the chunk's end.
+    """
+    opcode, length = _RECORD_HEAD.unpack_from(buf, pos)
+    body = pos + _RECORD_HEAD.size
+    stop = body + length
+    if stop > end:
+        raise ValueError(f"record of length {length} at chunk offset {body - 9}")
+    if opcode == Opcode.SCHEMA or opcode == Opcode.CHANNEL:
+        stream = ReadDataStream(io.BytesIO(buf[body:stop]))
+        channels.define((Schema if opcode == Opcode.SCHEMA else Channel).read(stream))
+    return stop
+
+
 def _chunk_items(
     path: Path, buf: bytes, where: int, channels: _Channels, sort: bool
 ) -> tuple[list[Item], int]:
@@ -350,14 +366,7 @@ def _chunk_items(
                     raise channels.unknown(channel_id, where)
                 pos = stop
                 continue
-            opcode, length = _RECORD_HEAD.unpack_from(buf, pos)
-            body = pos + _RECORD_HEAD.size
-            pos = body + length
-            if pos > end:
-                raise ValueError(f"record of length {length} at chunk offset {body - 9}")
-            if opcode == Opcode.SCHEMA or opcode == Opcode.CHANNEL:
-                stream = ReadDataStream(io.BytesIO(buf[body:pos]))
-                channels.define((Schema if opcode == Opcode.SCHEMA else Channel).read(stream))
+            pos = _other_record(buf, pos, end, channels)
     except LogError:
         raise
     except _BAD_BYTES as exc:
@@ -456,14 +465,7 @@ def _chunk_spans(path: Path, buf: bytes, where: int, channels: _Channels) -> tup
                     raise channels.unknown(channel_id, where)
                 pos = stop
                 continue
-            opcode, length = _RECORD_HEAD.unpack_from(buf, pos)
-            body = pos + _RECORD_HEAD.size
-            pos = body + length
-            if pos > end:
-                raise ValueError(f"record of length {length} at chunk offset {body - 9}")
-            if opcode == Opcode.SCHEMA or opcode == Opcode.CHANNEL:
-                stream = ReadDataStream(io.BytesIO(buf[body:pos]))
-                channels.define((Schema if opcode == Opcode.SCHEMA else Channel).read(stream))
+            pos = _other_record(buf, pos, end, channels)
     except LogError:
         raise
     except _BAD_BYTES as exc:
