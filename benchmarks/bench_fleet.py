@@ -43,7 +43,7 @@ def main() -> None:
         t0 = time.perf_counter()
         template = write_fleet(Path(tmp) / "template", a.joints, a.duration)
         t_write = time.perf_counter() - t0
-        rows, splits = [], []
+        rows, splits, reasons = [], [], []
         for n in counts:
             root = Path(tmp) / f"w{n}"
             shutil.copytree(template.parent, root)
@@ -55,6 +55,9 @@ def main() -> None:
             for j in r.joints:
                 decisions[j.decision] = decisions.get(j.decision, 0) + 1
             rows.append((n, r.wall_s, decisions, load0, load1))
+            fails = [j for j in r.joints if j.decision == "validation_failed"]
+            if fails and not reasons:
+                reasons.extend(f"{j.id}: {j.reason}" for j in fails)
             for j in r.joints:
                 splits.append((n, j))
             print(f"{n} workers: {r.wall_s:.1f} s {decisions}", flush=True)
@@ -64,7 +67,8 @@ def main() -> None:
         f"--draws {a.draws} --workers {a.workers}`: {a.joints} simulated joints "
         f"(`calib.sim.fleet.write_fleet`), one {a.duration:g} s log each at 600 Hz, "
         f"recalibrated from the worn file by `run_fleet` on a LocalCluster of single-threaded "
-        f"worker processes. Writing the fleet took {t_write:.0f} s (not timed below).",
+        f"worker processes (each job's validation simulates on its worker's one thread). "
+        f"Writing the fleet took {t_write:.0f} s (not timed below).",
         "",
         "| workers | wall (s) | ratio to the first | decisions | load before / after |",
         "| --- | --- | --- | --- | --- |",
@@ -85,6 +89,9 @@ def main() -> None:
             f"{np.mean([j.times_s.get('estimating', 0.0) for j in js]):.1f} | "
             f"{np.mean(val) if val else float('nan'):.1f} ({len(val)}) |"
         )
+    if reasons:
+        lines += ["", f"Joints that ended `validation_failed` (first run, {len(reasons)}):", ""]
+        lines += [f"- {r}" for r in reasons]
     body = "\n".join(lines)
     print(body)
     if not a.no_write:

@@ -213,3 +213,18 @@ def test_a_worker_killed_mid_job_leaves_the_joint_consistent_and_a_rerun_finishe
             logs = h.logs()
         assert [(Path(g["path"]).name, g["status"]) for g in logs] == [("day0.csv.gz",
                                                                         "processed")]  # fmt: skip
+
+
+def test_a_job_on_a_dask_worker_simulates_on_the_worker_threads_only():
+    """Under a fleet worker the validation pool is the worker's thread count, so N
+    workers of one thread use N cores, not N x cores (issue 18's scaling)."""
+    from distributed import Client, LocalCluster
+
+    from calib.validation.closed_loop import simulation_threads
+
+    assert simulation_threads() == len(os.sched_getaffinity(0))
+    for threads in (1, 3):
+        with LocalCluster(n_workers=1, threads_per_worker=threads, processes=False,
+                          dashboard_address=None) as cluster, Client(cluster) as c:  # fmt: skip
+            assert c.submit(simulation_threads, pure=False).result() == threads
+    assert simulation_threads() == len(os.sched_getaffinity(0))

@@ -7,7 +7,9 @@ update and some do not); its controller file is the worn one.
 
 from __future__ import annotations
 
+import os
 import shutil
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from importlib import resources
 from pathlib import Path
@@ -41,7 +43,8 @@ def write_fleet(root: str | Path, n: int, duration: float = 20.0, drift: float =
     root.mkdir(parents=True, exist_ok=True)
     worn_file = _worn_file(root)
     controller = load_params(worn_file)
-    entries = []
+    worn = controller.plant
+    entries, jobs = [], []
     for k in range(n):
         jid = f"robot{k // 4 + 1}/j{k % 4 + 1}"
         folder = root / jid.replace("/", "-")
@@ -49,18 +52,26 @@ def write_fleet(root: str | Path, n: int, duration: float = 20.0, drift: float =
         logs.mkdir(parents=True, exist_ok=True)
         params = folder / "dual_worm_joint.yaml"
         shutil.copyfile(worn_file, params)
-        worn = controller.plant
         if k in bad:
             (logs / "broken.csv").write_text("t,theta\nnot,numbers\n")
         else:
             s = 1.0 + drift * k / max(n - 1, 1)
             truth = worn.with_values(mu_s_alpha=worn.mu_s_alpha * s,
                                      mu_d_alpha=worn.mu_d_alpha * s)  # fmt: skip
-            res = simulate(truth, controller, excitation(duration, seed=seed + k), duration,
-                           SimConfig(), seed=seed + 100 + k)  # fmt: skip
-            write_run(res.run, logs / "day0.csv.gz")
+            jobs.append((k, truth, logs / "day0.csv.gz"))
         entries.append({"id": jid, "logs": str(logs.relative_to(root)),
                         "params": str(params.relative_to(root))})  # fmt: skip
+
+    def one(job: tuple) -> None:
+        k, truth, out = job
+        res = simulate(truth, controller, excitation(duration, seed=seed + k), duration,
+                       SimConfig(), seed=seed + 100 + k)  # fmt: skip
+        write_run(res.run, out)
+
+    # each joint is seeded by its index, so the pool changes the speed, not the logs
+    # (the kernel and zlib release the GIL)
+    with ThreadPoolExecutor(max_workers=max(1, os.cpu_count() or 1)) as pool:
+        list(pool.map(one, jobs))
     manifest = root / "fleet.yaml"
     manifest.write_text(yaml.safe_dump({"joints": entries}, sort_keys=False))
     return manifest

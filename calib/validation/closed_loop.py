@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
+import sys
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -140,12 +141,32 @@ class _Memo:
             return self.v.copy()
 
 
-def _workers() -> int:
-    """Simulations run at once: the cores this process may use."""
+def simulation_threads() -> int:
+    """Simulations run at once: the threads this process is given.
+
+    Inside a Dask worker (``calib fleet``) that is the worker's thread count, as Dask
+    means it: a fleet's workers share the machine's cores, and a job that took every
+    core under each worker would oversubscribe them (issue 18). Elsewhere it is the
+    cores this process may use.
+    """
+    dask_threads = _dask_worker_threads()
+    if dask_threads is not None:
+        return dask_threads
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not on Linux
         return max(1, os.cpu_count() or 1)
+
+
+def _dask_worker_threads() -> int | None:
+    """The running Dask worker's thread count, or None outside one."""
+    distributed = sys.modules.get("distributed")  # never imported just to ask
+    if distributed is None:
+        return None
+    try:
+        return max(1, int(distributed.get_worker().state.nthreads))
+    except (ValueError, AttributeError):  # not in a worker's task
+        return None
 
 
 def validate(candidate: ParameterFile, plant: PlantParams,
@@ -202,7 +223,7 @@ def validate(candidate: ParameterFile, plant: PlantParams,
 
     # the runs are independent and the kernel releases the GIL: one per core at a time,
     # each seeded by its own draw, taken back in order (the same result as one by one)
-    with ThreadPoolExecutor(max_workers=_workers()) as pool:
+    with ThreadPoolExecutor(max_workers=simulation_threads()) as pool:
         results = iter(pool.map(one, jobs))
         for k, _p in enumerate(plants):
             run: dict[str, list[RunCheck]] = {tag: [] for tag, _ in files}
