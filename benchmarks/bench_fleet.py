@@ -1,6 +1,7 @@
 """``calib fleet`` on a local Dask cluster of 1 and of 2 workers (issue 18, deliverable 5).
 
     python benchmarks/bench_fleet.py [--joints 40] [--duration 600] [--draws 20] [--workers 1,2]
+                                     [--fleet DIR]
 
 Writes a simulated fleet (``calib.sim.fleet.write_fleet``: joint k's alpha friction
 drifted by 30 % * k / n from the worn joint, one ``--duration`` s closed-loop log each,
@@ -37,11 +38,17 @@ def main() -> None:
     ap.add_argument("--draws", type=int, default=20)
     ap.add_argument("--workers", default="1,2")
     ap.add_argument("--no-write", action="store_true", help="print only")
+    ap.add_argument("--fleet", type=Path, default=None,
+                    help="a fleet folder written before (its fleet.yaml, untouched: each "
+                         "run works on a copy); default: write one")  # fmt: skip
     a = ap.parse_args()
     counts = [int(w) for w in a.workers.split(",")]
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        template = write_fleet(Path(tmp) / "template", a.joints, a.duration)
+        if a.fleet is None:
+            template = write_fleet(Path(tmp) / "template", a.joints, a.duration)
+        else:
+            template = a.fleet / "fleet.yaml"
         t_write = time.perf_counter() - t0
         rows, splits, reasons = [], [], []
         for n in counts:
@@ -68,7 +75,11 @@ def main() -> None:
         f"(`calib.sim.fleet.write_fleet`), one {a.duration:g} s log each at 600 Hz, "
         f"recalibrated from the worn file by `run_fleet` on a LocalCluster of single-threaded "
         f"worker processes (each job's validation simulates on its worker's one thread). "
-        f"Writing the fleet took {t_write:.0f} s (not timed below).",
+        + (
+            f"Writing the fleet took {t_write:.0f} s (not timed below)."
+            if a.fleet is None
+            else "The fleet was written before (`--fleet`)."
+        ),
         "",
         "| workers | wall (s) | ratio to the first | decisions | load before / after |",
         "| --- | --- | --- | --- | --- |",
