@@ -1,4 +1,4 @@
-"""Every exit code of the ``calib`` commands, defined once (README, "Commands").
+"""Every exit code of the ``calib`` commands, defined once (README, "Exit codes").
 
 A command's ``--help`` lists the ones it uses. 2 is always bad input or usage; 3
 means "some skipped" for the commands that read several logs and "locked" for the

@@ -152,7 +152,7 @@ def test_cli_keeps_what_the_data_did_not_identify(cli_run, table1):
             continue
         worm = key[5:]
         if key.startswith("mu_s_") and f"mu_d_{worm}" in identified:
-            # the documented exception (README, "Calibrate"): mu_s not identified, mu_d
+            # the documented exception (docs/calibrate.md, "The command"): mu_s not identified, mu_d
             # identified -> mu_s moves with mu_d at the file's mu_s/mu_d ratio (Table 1:
             # 1.2 on alpha, 1.14 on beta), never below mu_d; exact up to rounding
             ratio = max(table1[key] / table1[f"mu_d_{worm}"], 1.0)

@@ -389,15 +389,28 @@ def test_no_file_points_at_the_shared_folder():
     assert not hits
 
 
+def _anchors(page: Path) -> set[str]:
+    """GitHub's anchors of a page's headings (lower case, punctuation dropped, spaces to -)."""
+    text = re.sub(r"^```.*?^```", "", page.read_text(encoding="utf-8"), flags=re.M | re.S)
+    heads = re.findall(r"^#+ (.+)$", text, re.M)
+    return {re.sub(r"[^\w\- ]", "", h.lower()).replace(" ", "-") for h in heads}
+
+
 def test_relative_links_in_readme_and_docs_resolve():
+    """Every relative link of the README and docs/ names a file, and a heading there."""
     pages = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
     assert ROOT / "docs" / "model.md" in pages and ROOT / "docs" / "data.md" in pages
     broken = []
     for page in pages:
         for target in re.findall(r"\]\(([^)\s]+)\)", page.read_text(encoding="utf-8")):
-            path = target.split("#", 1)[0]
-            if path and "://" not in path and not (page.parent / path).exists():
+            path, _, anchor = target.partition("#")
+            if "://" in target:
+                continue
+            dest = page.parent / path if path else page
+            if not dest.exists():
                 broken.append(f"{page.relative_to(ROOT)}: {target}")
+            elif anchor and dest.suffix == ".md" and anchor not in _anchors(dest):
+                broken.append(f"{page.relative_to(ROOT)}: {target} (no such heading)")
     assert not broken
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
     assert "(docs/model.md)" in readme and "(docs/data.md)" in readme

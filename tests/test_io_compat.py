@@ -46,7 +46,7 @@ MAGIC = b"\x89MCAP0\r\n"
 FS = 600.0  # Hz, /joint/state and /joint_states
 N = 240  # samples on the theta topic (0.4 s)
 T0_NS = 1_000_000_000  # first sample at t = 1 s
-METADATA_NAME = "calib"  # README: "The file's metadata is an MCAP metadata record named calib"
+METADATA_NAME = "calib"  # docs/logs.md: "... an MCAP metadata record named calib"
 METADATA = {"rig": "dual-worm", "joint": "j1", "lever_m": "0.4"}
 CHUNK_SIZE = 2048  # bytes, so that every file has many chunks
 

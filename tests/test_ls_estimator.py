@@ -5,7 +5,7 @@ sensors on a closed-loop excitation log: mu_d and the worm inertias meet them, t
 Stribeck curve is reported not identified (and stays at the prior), the dampings are
 5 to 24 % low but their reported std says so (the timing check: under admittance
 control speed follows the load, so the dampings rest on transients), and the truth
-is within 3 reported std. The calibration set the README asks for (that log plus a
+is within 3 reported std. The calibration set docs/estimators.md asks for (that log plus a
 breakaway test) meets the damping tolerance with quantized sensors.
 """
 
@@ -134,7 +134,7 @@ def test_quantized_sensors_friction_and_inertia(quantized):
 
 @pytest.fixture(scope="module")
 def calibration_set():
-    """The README's calibration set: the excitation log and a breakaway test."""
+    """The calibration set of the README's main command: the excitation log and a breakaway test."""
     res = simulate(WORN, ParameterFile(), excitation(90.0, 5), 90.0, SimConfig(), seed=5)
     runs = [res.run, *breakaway_runs(WORN, seed=50)]
     return LeastSquaresEstimator().fit(runs, PlantParams())

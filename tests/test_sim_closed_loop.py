@@ -39,7 +39,7 @@ def assert_flanks_loaded(res):
     Above the Stribeck region on every sample; below it (starting from rest,
     where friction falls from mu_s to mu_d) the follower may lag for a few
     periods: known limitation (2.7 % and 4.0 % of the slow samples in the Fig 7
-    and Fig 9 runs), bounded here at 5 % (README, "Known limitations").
+    and Fig 9 runs), bounded here at 5 % (docs/simulator.md, "Known limitations").
     """
     tr = res.truth
     lost = (tr["F_Na_min"].to_numpy() <= 0.0) | (tr["F_Nb_min"].to_numpy() <= 0.0)
@@ -84,7 +84,7 @@ def test_fig8_single_worm_backlash_vs_fig9_dual_worm(table1):
     e_dual = dual.max_tracking_error()
     print(f"Fig 8 single-worm reversal error {e_single:.3e} rad, Fig 9 dual {e_dual:.3e} rad")
     # "of the order of the gap": the wheel crosses the whole gap at each reversal,
-    # the single-worm loop then rings across it (README, "What the simulator shows")
+    # the single-worm loop then rings across it (docs/simulator.md, "What the simulator shows")
     assert 0.5 * gap <= e_single <= 5.0 * gap
     assert e_dual < PAPER_ERROR
     assert_flanks_loaded(dual)

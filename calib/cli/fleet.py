@@ -16,7 +16,7 @@ from calib.validation.criteria import PAPER_ERROR
 
 
 def fleet_command(
-    manifest: Annotated[Path, typer.Argument(help="the fleet's joints (YAML, see README)")],
+    manifest: Annotated[Path, typer.Argument(help="the joints (docs/recalibrate.md)")],
     scheduler: Annotated[
         str | None,
         typer.Option(

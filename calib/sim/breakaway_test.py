@@ -1,6 +1,6 @@
 """A simulated breakaway test: the joint at rest, the leader's torque ramped slowly.
 
-What a technician runs for ``mu_s`` (README, "Breakaway test"): user hands off,
+What a technician runs for ``mu_s`` (docs/estimators.md, "Procedure"): user hands off,
 the follower holds ``follower`` N m into its flank, the leader ramps at ``ramp``
 N m/s from zero until the joint moves, then both stop; each direction a few
 times. The simulator has no controller in this mode (open-loop torques), so the

@@ -46,7 +46,7 @@ def main(root: Path) -> None:
     worn_run = simulate(worn.plant, table1, excitation(60.0, seed=5), 60.0, seed=12)
     write_run(worn_run.run, logs / "worn-excite.mcap", "json")
     write_run(worn_run.run, logs / "worn-excite-ros2.mcap", "ros2")
-    # the breakaway test of the calibration set (README, "Estimators")
+    # the breakaway test of the calibration set (docs/estimators.md, "Using the estimators")
     write_run(breakaway_log(worn.plant, seed=15), logs / "worn-breakaway.mcap", "json")
     worn_eq21 = simulate(worn.plant, table1, eq21, 20.0, seed=13)
     write_run(worn_eq21.run, logs / "worn-eq21.csv.gz")

@@ -2,7 +2,7 @@
 
 Everything that runs per sample lives here, compiled with numba: a pure numpy
 loop over 10^6 plant steps would run at about real time, far from the 200x the
-project needs (README, "Why numba"). The physics is derived in
+project needs (README, "Dependencies"). The physics is derived in
 ``docs/simulator.md``; the friction and mesh formulas are those of
 :mod:`calib.model.mechanics`, compiled from the same source.
 
