@@ -98,13 +98,14 @@ def test_cli_writes_a_file_close_to_the_truth(cli_run, table1, truth):
     res, out = cli_run["res"], cli_run["out"]
     assert res.exit_code == 0, res.output  # written and validated
     new = _plant(out)  # the written file passes load_params' checks
+    std = load_params(out, node=None).calibration["std"]
     for worm in ("alpha", "beta"):
-        # mu_d: the reported std is ~0.15 % (method-bias floor included); 2 % leaves room
-        # for the model error of a fit that knows no backlash or end-float (Table 1 has
-        # none, the truth has)
-        assert new[f"mu_d_{worm}"] == pytest.approx(truth[f"mu_d_{worm}"], rel=0.02)
-        # inertias: reported std ~0.35 %, so 10 % fails only on a wrong model or scaling
-        assert new[f"J_{worm}"] == pytest.approx(truth[f"J_{worm}"], rel=0.10)
+        # mu_d within 3 reported std (measured +0.30 / +0.11 %, std 0.24 / 0.12 %;
+        # docs/estimators.md's "+0.1 % closed-loop log alone" is a mean over seeds)
+        key = f"mu_d_{worm}"
+        assert abs(new[key] - truth[key]) < 3 * std[key], key
+        # inertias: docs/estimators.md's "< 0.5 %" (measured -0.14 / -0.21 %)
+        assert new[f"J_{worm}"] == pytest.approx(truth[f"J_{worm}"], rel=0.005)
         # the Table 1 value of mu_d is 10-25 % off: the file must have moved away from it
         assert abs(new[f"mu_d_{worm}"] - table1[f"mu_d_{worm}"]) > 0.05 * table1[f"mu_d_{worm}"]
         assert new[f"mu_s_{worm}"] >= new[f"mu_d_{worm}"]  # static never below dynamic
@@ -118,17 +119,17 @@ def test_calibration_set_identifies_the_dampings_mu_s_and_epsilon(tmp_path, tabl
     doc = load_params(out, node=None)
     new, cal = doc.plant.as_dict(), doc.calibration
     for worm in ("alpha", "beta"):
-        # dampings: 10 % is the issue's tolerance (measured +0.4 / +0.8 %; Table 1 is
-        # 23 / 17 % off, so the file must have moved to the truth)
-        assert new[f"C_{worm}"] == pytest.approx(truth[f"C_{worm}"], rel=0.10)
+        # dampings, mu_s (from the breakaways, not the mu_s/mu_d ratio rule) and mu_d
+        # within 3 reported std: measured C -0.30 / -1.70 % (std 1.7 / 1.6 %), mu_s
+        # +0.12 / +0.18 % (std 0.18 / 0.11 %). Table 1 is 23 / 17 % off in C, so the
+        # file must have moved to the truth
         assert abs(new[f"C_{worm}"] - table1[f"C_{worm}"]) > 0.10 * table1[f"C_{worm}"]
-        # mu_s from the breakaways, not the mu_s/mu_d ratio rule: 5 % (measured < 1 %)
-        assert new[f"mu_s_{worm}"] == pytest.approx(truth[f"mu_s_{worm}"], rel=0.05)
         assert f"mu_s_{worm}" in cal["std"]
         for key in (f"C_{worm}", f"mu_s_{worm}", f"mu_d_{worm}"):
             assert abs(new[key] - truth[key]) < 3 * cal["std"][key], key
-    # epsilon from the breakaway run-ups (output error): 30 % (measured -13 %)
-    assert new["epsilon"] == pytest.approx(truth["epsilon"], rel=0.30)
+    # epsilon from the breakaway run-ups (output error): docs/calibrate.md's "within
+    # 9 %" (measured -8.2 %)
+    assert new["epsilon"] == pytest.approx(truth["epsilon"], rel=0.09)
     assert (
         "epsilon" in cal["std"]
         and abs(new["epsilon"] - truth["epsilon"]) < 3 * cal["std"]["epsilon"]

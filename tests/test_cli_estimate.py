@@ -195,10 +195,9 @@ def test_unknown_estimator_exits_2():
     assert res.stdout.strip() == ""
 
 
-# Known defects (found while writing these tests): LeastSquaresEstimator._fit_core
-# stops after 4 freezing rounds; a log that needs more leaves parameters that failed
-# the checks marked identified, or crashes when the 4th one frozen is a Stribeck
-# parameter (the Stribeck cut shrinks ``prep`` after ``mask`` was made).
+# Short logs need many freezing rounds: LeastSquaresEstimator._fit_core freezes until
+# nothing more fails its checks (once capped at 4 rounds, which left failed parameters
+# marked identified, or crashed when the last one frozen was a Stribeck parameter).
 def test_short_log_reports_only_parameters_the_data_support(tmp_path):
     out = _estimate(str(_sim_log(tmp_path / "short.csv", 15.0, seed=5)))
     for n in ESTIMATED:

@@ -24,15 +24,19 @@ def drifting():
 def test_follows_a_20_percent_rise_of_mu_d_alpha(drifting):
     p, rate, ekf = drifting
     end = p.mu_d_alpha + rate * T
-    # the issue's criterion: within 5 % of the truth at the end of the run
-    assert abs(ekf.params_["mu_d_alpha"] / end - 1) < 0.05
-    # and it tracks along the way, not only at the end (same 5 %)
+    # docs/estimators.md: "follows a 20 % linear rise of mu_d_alpha over a 300 s run to
+    # 1 % at the end" (measured -0.80 %, 2.0 std), and within 3 of its reported std
+    assert abs(ekf.params_["mu_d_alpha"] / end - 1) < 0.01
+    assert abs(ekf.params_["mu_d_alpha"] - end) < 3 * ekf.std_["mu_d_alpha"]
+    # and it tracks along the way, not only at the end: within 3 of the trajectory's
+    # own std (measured at most 2.5)
     traj = ekf.trajectory_
     truth = p.mu_d_alpha + rate * traj["t"]
     late = traj["t"] > 0.2 * T  # after the initial convergence
-    assert np.max(np.abs(traj["mu_d_alpha"][late] / truth[late] - 1)) < 0.05
-    # the other worm did not drift: it stays put (the issue's 2 % for mu_d)
-    assert abs(ekf.params_["mu_d_beta"] / p.mu_d_beta - 1) < 0.02
+    err = np.abs(traj["mu_d_alpha"][late] - truth[late])
+    assert np.all(err < 3 * traj["mu_d_alpha_std"][late])
+    # the other worm did not drift: it stays within 3 std (measured -0.35 %, std 0.39 %)
+    assert abs(ekf.params_["mu_d_beta"] - p.mu_d_beta) < 3 * ekf.std_["mu_d_beta"]
 
 
 def test_covariance_stays_symmetric_positive_definite(drifting):

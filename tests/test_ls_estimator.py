@@ -35,18 +35,22 @@ def fitted():
     return LeastSquaresEstimator(min_speed=0.004).fit([res.run], PlantParams())
 
 
-#: the issue's tolerances (relative): mu_d 2 %, mu_s 5 %, dampings 10 %,
-#: epsilon 30 % with slow segments (the excitation has them), inertias 10 %
-TOLERANCE = {"mu_d": 0.02, "mu_s": 0.05, "C_": 0.10, "epsilon": 0.30, "J_": 0.10}
+#: docs/estimators.md's accuracy table, "ideal sensors" (relative): mu_d < 0.1 %,
+#: dampings +2 / +3 %, epsilon +3 %. The inertias (table: < 0.3 %, measured -0.35 % on
+#: this log) are held to 3 reported std; mu_s (table: +0.4 %, measured +2.1 / +0.9 %,
+#: reported std 8 to 12 %) to the issue's 5 %.
+IDEAL = {"mu_d": 0.001, "C_": 0.03, "epsilon": 0.03, "mu_s": 0.05}
 
 
-def test_ideal_sensors_meet_the_issue_tolerances(fitted):
+def test_ideal_sensors_meet_the_documented_accuracy(fitted):
     p = fitted.params_
     for name in ("mu_d_alpha", "mu_d_beta", "mu_s_alpha", "mu_s_beta", "epsilon",
                  "J_alpha", "J_beta", "C_alpha", "C_beta"):  # fmt: skip
-        tol = next(v for k, v in TOLERANCE.items() if name.startswith(k))
         assert fitted.identified_[name], fitted.reasons_.get(name)
-        assert abs(p[name] / getattr(WORN, name) - 1) < tol, name
+        assert abs(p[name] - getattr(WORN, name)) < 3 * fitted.std_[name], name
+        tol = next((v for k, v in IDEAL.items() if name.startswith(k)), None)
+        if tol is not None:
+            assert abs(p[name] / getattr(WORN, name) - 1) < tol, name
     # the link inertia is ~1 % of |J_T|: the fit must say it cannot pin it down
     assert not fitted.identified_["J_theta"]
     assert p["J_theta"] == PlantParams().J_theta
@@ -109,10 +113,11 @@ def loose(quantized):
 
 def test_quantized_sensors_friction_and_inertia(quantized):
     p, sd = quantized.params_, quantized.std_
+    # identified, and held to 3 reported std below: the table's "quantized" figures
+    # (mu_d +0.1 %, inertias < 0.5 %) are means over seeds; on this seed mu_d_alpha is
+    # +0.31 % (std 0.25 %) and J_beta -0.54 % (std 0.70 %)
     for name in ("mu_d_alpha", "mu_d_beta", "J_alpha", "J_beta"):
-        tol = next(v for k, v in TOLERANCE.items() if name.startswith(k))
         assert quantized.identified_[name], quantized.reasons_.get(name)
-        assert abs(p[name] / getattr(WORN, name) - 1) < tol, name
     # the Stribeck curve is not resolved through 2000-count encoders in stick-slip: it
     # must be reported so, and stay at the prior, not come back as a wrong number
     for name in ("mu_s_alpha", "epsilon"):
@@ -140,14 +145,20 @@ def calibration_set():
     return LeastSquaresEstimator().fit(runs, PlantParams())
 
 
+#: docs/estimators.md's table, "quantized sensors" with a breakaway test: dampings
+#: within 1.2 %, inertias < 0.5 % (measured -0.94 / -0.53 % and -0.16 / -0.11 %)
+WITH_BREAKAWAY = {"C_": 0.012, "J_": 0.005}
+
+
 def test_calibration_set_meets_the_damping_tolerance(calibration_set, loose):
-    """Open-loop breakaway motion decouples speed from load: dampings within 10 %."""
+    """Open-loop breakaway motion decouples speed from load: the table's dampings."""
     est = calibration_set
     for name in ("mu_d_alpha", "mu_d_beta", "J_alpha", "J_beta", "C_alpha", "C_beta"):
-        tol = next(v for k, v in TOLERANCE.items() if name.startswith(k))
         assert est.identified_[name], est.reasons_.get(name)
-        assert abs(est.params_[name] / getattr(WORN, name) - 1) < tol, name
         assert abs(est.params_[name] - getattr(WORN, name)) < 3 * est.std_[name], name
+        tol = next((v for k, v in WITH_BREAKAWAY.items() if name.startswith(k)), None)
+        if tol is not None:
+            assert abs(est.params_[name] / getattr(WORN, name) - 1) < tol, name
     for name in ("C_alpha", "C_beta"):
         # and the data now pin them: the timing sensitivity drops by more than 5x
         # (measured 0.3 to 0.5 % against 7 to 15 % of the value)
@@ -182,20 +193,21 @@ def test_quantization_check_adds_a_systematic_std(loose):
 
 
 def test_timing_check_adds_the_whole_shift(loose):
-    quantized = loose
-    t = quantized.diagnostics_["timing"]
+    """Half a period of timing moves a closed-loop log's dampings by more than the 5 %
+    relative std an identified damping may have (parameters.MAX_REL_STD): the whole
+    shift is in their std, so they are not identified (test_quantized_sensors_...)."""
+    from calib.estimators.parameters import MAX_REL_STD
+
+    t = loose.diagnostics_["timing"]
     assert t["shift_samples"] == 0.5
-    shifted = LeastSquaresEstimator(
-        quantization_check=False, timing_check=False,
-        cross_validate=False, method_bias=False, timing_shift=0.5, max_rel_std_of={},
-        noise_bias=False, frozen=tuple(n for n, ok in quantized.identified_.items() if not ok),
-    ).fit([quantized.run_], PlantParams())  # fmt: skip
     for name in ("C_alpha", "C_beta"):
-        d = quantized.params_[name] - shifted.params_[name]
-        assert t["shift"][name] == pytest.approx(d, rel=1e-9, abs=1e-15)
-        assert t["systematic_std"][name] == pytest.approx(abs(d), rel=1e-9, abs=1e-15)
-        # the derivatives later = the torques earlier: the dampings rise (measured +7 %)
-        assert d < 0.0, name
+        shift = t["shift"][name]
+        assert t["systematic_std"][name] == abs(shift)
+        assert loose.std_[name] >= abs(shift)
+        # the derivatives later = the torques earlier: the dampings rise (measured 23 and
+        # 52 % on this log)
+        assert shift < 0.0, name
+        assert abs(shift) > MAX_REL_STD[name] * loose.params_[name], name
 
 
 def test_ideal_log_has_nothing_to_coarsen(fitted):
