@@ -87,58 +87,77 @@ def _slew(current, target, step):
     return target
 
 
-# --- plant state vector layout
+# --- plant state vector layout: wheel angle and speed, worm angles and speeds, and
+# the contact state of each mesh (+1 on its leading flank, -1 trailing, 0 free)
 X_TH, X_THD, X_PA, X_PAD, X_PB, X_PBD, X_CA, X_CB = range(8)
+
+# --- controller state vector layout (carried from one control period to the next):
+# leader mode (+1 beta unwinds, -1 alpha, 0 hold), the demand's angle, the PID
+# integrals, the filtered speed and demanded acceleration, the previous period's
+# position and demanded speed, and the motor commands held over the period
+(
+    CS_MODE, CS_THETA_D, CS_EI_A, CS_EI_B, CS_V_HAT, CS_THDD_D, CS_POS_PREV,
+    CS_THD_D_PREV, CS_TA_CMD, CS_TB_CMD,
+) = range(10)  # fmt: skip
+N_CS = 10
+
+# --- what the controller derives once from its settings and plant estimates
+(
+    CC_RATE, CC_TS, CC_SG, CC_CG, CC_TG, CC_N_A, CC_N_B, CC_SLEW, CC_A_V, CC_A_ACC,
+) = range(10)  # fmt: skip
+N_CC = 10
 
 
 @njit(cache=True)
-def _coupled(P, sg, cg, tg, tu, tma, tmb, thd, s, static, ca, cb):
+def _coupled(plant, sg, cg, tg, tu, tma, tmb, thd, s, static, flank_a, flank_b):
     """Eq (7) generalised to the flanks in contact.
 
     Returns (J_T, C_T, RHS, mu_a, mu_b) for direction ``s`` at link speed
-    ``thd`` (``static``: mu_s); a worm not in contact (state 0) is left out.
-    ``sg``, ``cg``, ``tg``: sin, cos, tan of the lead angle ``P[GAMMA]``.
+    ``thd`` (``static``: mu_s); a worm not in contact (``flank_*`` 0) is left out.
+    ``sg``, ``cg``, ``tg``: sin, cos, tan of the lead angle ``plant[GAMMA]``.
     """
-    rt, ra, rb = P[R_TH], P[R_A], P[R_B]
+    rt, ra, rb = plant[R_TH], plant[R_A], plant[R_B]
     v = abs(thd) * rt / tg
-    mu_a = P[MU_S_A] if static else _mu(v, P[MU_S_A], P[MU_D_A], P[EPS], cg)
-    mu_b = P[MU_S_B] if static else _mu(v, P[MU_S_B], P[MU_D_B], P[EPS], cg)
+    mu_a = plant[MU_S_A] if static else _mu(v, plant[MU_S_A], plant[MU_D_A], plant[EPS], cg)
+    mu_b = plant[MU_S_B] if static else _mu(v, plant[MU_S_B], plant[MU_D_B], plant[EPS], cg)
     # flank orientation: alpha lead pushes +theta, beta lead pushes -theta
-    da = _delta(mu_a, s, sg, cg, ca) if ca != 0.0 else 1.0
-    db = _delta(mu_b, s, sg, cg, -cb) if cb != 0.0 else 1.0
-    ja = P[J_A] if ca != 0.0 else 0.0
-    jb = P[J_B] if cb != 0.0 else 0.0
-    c_a = P[C_A] if ca != 0.0 else 0.0
-    c_b = P[C_B] if cb != 0.0 else 0.0
-    jt = _reflected(P[J_TH], ja, jb, rt, ra, rb, tg, da, db)
-    ct = _reflected(P[C_TH], c_a, c_b, rt, ra, rb, tg, da, db)
+    da = _delta(mu_a, s, sg, cg, flank_a) if flank_a != 0.0 else 1.0
+    db = _delta(mu_b, s, sg, cg, -flank_b) if flank_b != 0.0 else 1.0
+    ja = plant[J_A] if flank_a != 0.0 else 0.0
+    jb = plant[J_B] if flank_b != 0.0 else 0.0
+    damp_a = plant[C_A] if flank_a != 0.0 else 0.0
+    damp_b = plant[C_B] if flank_b != 0.0 else 0.0
+    jt = _reflected(plant[J_TH], ja, jb, rt, ra, rb, tg, da, db)
+    ct = _reflected(plant[C_TH], damp_a, damp_b, rt, ra, rb, tg, da, db)
     rhs = tu
-    if ca != 0.0:
+    if flank_a != 0.0:
         rhs += tma * rt / (da * ra)
-    if cb != 0.0:
+    if flank_b != 0.0:
         rhs += tmb * rt / (db * rb)
     return jt, ct, rhs, mu_a, mu_b
 
 
 @njit(cache=True)
-def _normal(P, sg, cg, tg, tau, jw, cw, rw, mu, sigma, s, thd, acc):
+def _normal(plant, sg, cg, tg, tau, jw, cw, rw, mu, sigma, s, thd, acc):
     """Normal force (N) on a flank of orientation ``sigma`` (mechanics.normal_force)."""
-    return _normal_force(tau, jw, cw, rw, P[R_TH], sg, cg, tg, mu, sigma, s, thd, acc)
+    return _normal_force(tau, jw, cw, rw, plant[R_TH], sg, cg, tg, mu, sigma, s, thd, acc)
 
 
 @njit(cache=True)
-def _forces(P, sg, cg, tg, tma, tmb, mu_a, mu_b, s, thd, acc, ca, cb):
+def _forces(plant, sg, cg, tg, tma, tmb, mu_a, mu_b, s, thd, acc, flank_a, flank_b):
     na = 0.0
     nb = 0.0
-    if ca != 0.0:
-        na = _normal(P, sg, cg, tg, tma, P[J_A], P[C_A], P[R_A], mu_a, ca, s, thd, acc)
-    if cb != 0.0:
-        nb = _normal(P, sg, cg, tg, tmb, P[J_B], P[C_B], P[R_B], mu_b, -cb, s, thd, acc)
+    if flank_a != 0.0:
+        na = _normal(plant, sg, cg, tg, tma, plant[J_A], plant[C_A], plant[R_A], mu_a, flank_a,
+                     s, thd, acc)  # fmt: skip
+    if flank_b != 0.0:
+        nb = _normal(plant, sg, cg, tg, tmb, plant[J_B], plant[C_B], plant[R_B], mu_b, -flank_b,
+                     s, thd, acc)  # fmt: skip
     return na, nb
 
 
 @njit(cache=True)
-def _breakaway(P, sg, cg, tg, tu, tma, tmb, ca, cb, forces):
+def _breakaway(plant, sg, cg, tg, tu, tma, tmb, flank_a, flank_b, forces):
     """Static friction at rest (docs/model.md): the direction in which motion starts, if any.
 
     For each direction s, eq (7) with mu_s must accelerate in s and every flank
@@ -149,416 +168,477 @@ def _breakaway(P, sg, cg, tg, tu, tma, tmb, ca, cb, forces):
     in the direction of the load.
     """
     for s in (1.0, -1.0):
-        ta_set = ca
-        tb_set = cb
+        try_a = flank_a
+        try_b = flank_b
         for _ in range(3):
-            if ta_set == 0.0 and tb_set == 0.0:
-                acc = tu / P[J_TH]
+            if try_a == 0.0 and try_b == 0.0:
+                acc = tu / plant[J_TH]
                 if acc * s > 0.0:
                     return acc, 0.0, 0.0, 0.0, 0.0
                 break
             jt, _, rhs, mu_a, mu_b = _coupled(
-                P, sg, cg, tg, tu, tma, tmb, 0.0, s, True, ta_set, tb_set
+                plant, sg, cg, tg, tu, tma, tmb, 0.0, s, True, try_a, try_b
             )
             acc = rhs / jt
             if acc * s <= 0.0:
                 break
-            na, nb = _forces(P, sg, cg, tg, tma, tmb, mu_a, mu_b, s, 0.0, acc, ta_set, tb_set)
-            bad_a = ta_set != 0.0 and na <= 0.0
-            bad_b = tb_set != 0.0 and nb <= 0.0
+            na, nb = _forces(plant, sg, cg, tg, tma, tmb, mu_a, mu_b, s, 0.0, acc, try_a, try_b)
+            bad_a = try_a != 0.0 and na <= 0.0
+            bad_b = try_b != 0.0 and nb <= 0.0
             if not bad_a and not bad_b:
-                return acc, ta_set, tb_set, na, nb
+                return acc, try_a, try_b, na, nb
             # flank orientation: alpha's pushes +theta when leading, beta's -theta
-            if (bad_a and ta_set * s < 0.0) or (bad_b and -tb_set * s < 0.0):
+            if (bad_a and try_a * s < 0.0) or (bad_b and -try_b * s < 0.0):
                 break  # a resisting flank would have to pull: no motion this way
             if bad_a:
-                ta_set = 0.0
+                try_a = 0.0
             if bad_b:
-                tb_set = 0.0
+                try_b = 0.0
     if not forces:  # stuck, and the caller does not use the contact forces
-        return 0.0, ca, cb, 0.0, 0.0
+        return 0.0, flank_a, flank_b, 0.0, 0.0
     s = 1.0 if tu >= 0.0 else -1.0
-    jt, _ct, rhs, mu_a, mu_b = _coupled(P, sg, cg, tg, tu, tma, tmb, 0.0, s, True, ca, cb)
-    na, nb = _forces(P, sg, cg, tg, tma, tmb, mu_a, mu_b, s, 0.0, 0.0, ca, cb)
-    return 0.0, ca, cb, abs(na), abs(nb)
+    jt, _ct, rhs, mu_a, mu_b = _coupled(
+        plant, sg, cg, tg, tu, tma, tmb, 0.0, s, True, flank_a, flank_b
+    )
+    na, nb = _forces(plant, sg, cg, tg, tma, tmb, mu_a, mu_b, s, 0.0, 0.0, flank_a, flank_b)
+    return 0.0, flank_a, flank_b, abs(na), abs(nb)
 
 
 @njit(cache=True)
-def _plant_step(st, frc, P, sg, cg, tg, tu, tma, tmb, dt, n_a, n_b, gap, single, forces):
-    """Advance the hybrid plant by ``dt``; ``frc`` receives the signed contact forces.
+def _plant_step(state, force, plant, sg, cg, tg, tu, tma, tmb, dt, n_a, n_b, gap, single,
+                forces):  # fmt: skip
+    """Advance the hybrid plant ``state`` (X_* layout) by ``dt``.
 
-    Contact forces are reported + on a leading flank, - on a trailing flank, 0 free.
-    ``sg``, ``cg``, ``tg``: sin, cos, tan of ``P[GAMMA]``, from the caller (once per
-    plant, not per step: they were a third of a step's time). ``forces`` False: the
-    caller does not read ``frc`` while the joint is stuck (the state is the same).
+    ``force`` receives the signed contact forces: + on a leading flank, - on a
+    trailing flank, 0 free. ``sg``, ``cg``, ``tg``: sin, cos, tan of
+    ``plant[GAMMA]``, from the caller (once per plant, not per step: they were a
+    third of a step's time). ``forces`` False: the caller does not read ``force``
+    while the joint is stuck (the state is the same).
     """
-    ca = st[X_CA]
-    cb = st[X_CB]
-    thd = st[X_THD]
+    thd = state[X_THD]
     acc = 0.0
-    frc[0] = 0.0
-    frc[1] = 0.0
+    force[0] = 0.0
+    force[1] = 0.0
     for _ in range(3):  # contact set may shrink; settle it
-        ca = st[X_CA]
-        cb = st[X_CB]
-        if ca == 0.0 and cb == 0.0:
-            acc = (tu - P[C_TH] * thd) / P[J_TH]
+        flank_a = state[X_CA]
+        flank_b = state[X_CB]
+        if flank_a == 0.0 and flank_b == 0.0:
+            acc = (tu - plant[C_TH] * thd) / plant[J_TH]
             break
         if thd == 0.0:
-            acc, ca_new, cb_new, na, nb = _breakaway(P, sg, cg, tg, tu, tma, tmb, ca, cb, forces)
+            acc, new_a, new_b, na, nb = _breakaway(
+                plant, sg, cg, tg, tu, tma, tmb, flank_a, flank_b, forces
+            )
             if acc != 0.0:
                 # flanks that push along the motion and cannot keep up are left behind
-                if ca_new != ca:
-                    _detach(st, X_CA, gap)
-                if cb_new != cb:
-                    _detach(st, X_CB, gap)
-                if st[X_CA] != ca_new or st[X_CB] != cb_new:
+                if new_a != flank_a:
+                    _detach(state, X_CA, gap)
+                if new_b != flank_b:
+                    _detach(state, X_CB, gap)
+                if state[X_CA] != new_a or state[X_CB] != new_b:
                     continue  # no gap: the other flank engages, settle again
-            frc[0] = ca_new * na
-            frc[1] = cb_new * nb
+            force[0] = new_a * na
+            force[1] = new_b * nb
             break
         s = 1.0 if thd > 0.0 else -1.0
-        jt, ct, rhs, mu_a, mu_b = _coupled(P, sg, cg, tg, tu, tma, tmb, thd, s, False, ca, cb)
+        jt, ct, rhs, mu_a, mu_b = _coupled(
+            plant, sg, cg, tg, tu, tma, tmb, thd, s, False, flank_a, flank_b
+        )
         acc = (rhs - ct * thd) / jt
-        na, nb = _forces(P, sg, cg, tg, tma, tmb, mu_a, mu_b, s, thd, acc, ca, cb)
-        if (ca != 0.0 and na <= 0.0) or (cb != 0.0 and nb <= 0.0):
-            if ca != 0.0 and na <= 0.0:
-                _detach(st, X_CA, gap)
-            if cb != 0.0 and nb <= 0.0:
-                _detach(st, X_CB, gap)
+        na, nb = _forces(plant, sg, cg, tg, tma, tmb, mu_a, mu_b, s, thd, acc, flank_a, flank_b)
+        if (flank_a != 0.0 and na <= 0.0) or (flank_b != 0.0 and nb <= 0.0):
+            if flank_a != 0.0 and na <= 0.0:
+                _detach(state, X_CA, gap)
+            if flank_b != 0.0 and nb <= 0.0:
+                _detach(state, X_CB, gap)
             continue
-        frc[0] = ca * na
-        frc[1] = cb * nb
+        force[0] = flank_a * na
+        force[1] = flank_b * nb
         break
-
-    # --- integrate (semi-implicit Euler); the joint sticks when speed crosses zero
-    ca = st[X_CA]
-    cb = st[X_CB]
-    new_thd = thd + acc * dt
-    if (ca != 0.0 or cb != 0.0) and thd != 0.0 and new_thd * thd < 0.0:
-        new_thd = 0.0
-    st[X_THD] = new_thd
-    st[X_TH] += new_thd * dt
-    th = st[X_TH]
-    # worms: in contact they ride on the wheel, free they move under their own torque
-    if ca != 0.0:
-        st[X_PAD] = n_a * new_thd
-        st[X_PA] = n_a * (th - (0.0 if ca > 0.0 else gap))
-    else:
-        st[X_PAD] += (tma - P[C_A] * st[X_PAD]) / P[J_A] * dt
-        st[X_PA] += st[X_PAD] * dt
-    if not single:
-        if cb != 0.0:
-            st[X_PBD] = n_b * new_thd
-            st[X_PB] = n_b * (th + (0.0 if cb > 0.0 else gap))
-        else:
-            st[X_PBD] += (tmb - P[C_B] * st[X_PBD]) / P[J_B] * dt
-            st[X_PB] += st[X_PBD] * dt
-    # --- a free worm whose flank reaches the wheel re-engages (plastic impact)
-    if ca == 0.0:
-        d = st[X_PA] / n_a - th  # 0 on the leading flank, -gap on the trailing one
-        if d >= 0.0 or d <= -gap:
-            _engage(st, P, X_CA, 1.0 if d >= 0.0 else -1.0, n_a, n_b, gap)
-    if not single and st[X_CB] == 0.0:
-        d = th - st[X_PB] / n_b
-        if d >= 0.0 or d <= -gap:
-            _engage(st, P, X_CB, 1.0 if d >= 0.0 else -1.0, n_a, n_b, gap)
+    _integrate(state, plant, acc, thd, tma, tmb, dt, n_a, n_b, gap, single)
 
 
 @njit(cache=True)
-def _detach(st, idx, gap):
+def _integrate(state, plant, acc, thd, tma, tmb, dt, n_a, n_b, gap, single):
+    """Semi-implicit Euler over ``dt``; the joint sticks when its speed crosses zero.
+
+    Worms in contact ride on the wheel, free ones move under their own torque, and a
+    free worm whose flank reaches the wheel re-engages (plastic impact).
+    """
+    flank_a = state[X_CA]
+    flank_b = state[X_CB]
+    new_thd = thd + acc * dt
+    if (flank_a != 0.0 or flank_b != 0.0) and thd != 0.0 and new_thd * thd < 0.0:
+        new_thd = 0.0
+    state[X_THD] = new_thd
+    state[X_TH] += new_thd * dt
+    th = state[X_TH]
+    if flank_a != 0.0:
+        state[X_PAD] = n_a * new_thd
+        state[X_PA] = n_a * (th - (0.0 if flank_a > 0.0 else gap))
+    else:
+        state[X_PAD] += (tma - plant[C_A] * state[X_PAD]) / plant[J_A] * dt
+        state[X_PA] += state[X_PAD] * dt
+    if not single:
+        if flank_b != 0.0:
+            state[X_PBD] = n_b * new_thd
+            state[X_PB] = n_b * (th + (0.0 if flank_b > 0.0 else gap))
+        else:
+            state[X_PBD] += (tmb - plant[C_B] * state[X_PBD]) / plant[J_B] * dt
+            state[X_PB] += state[X_PBD] * dt
+    if flank_a == 0.0:
+        d = state[X_PA] / n_a - th  # 0 on the leading flank, -gap on the trailing one
+        if d >= 0.0 or d <= -gap:
+            _engage(state, plant, X_CA, 1.0 if d >= 0.0 else -1.0, n_a, n_b, gap)
+    if not single and state[X_CB] == 0.0:
+        d = th - state[X_PB] / n_b
+        if d >= 0.0 or d <= -gap:
+            _engage(state, plant, X_CB, 1.0 if d >= 0.0 else -1.0, n_a, n_b, gap)
+
+
+@njit(cache=True)
+def _detach(state, idx, gap):
     """A flank lifts: with a gap the worm goes free, without one the other flank takes over."""
     if gap > 0.0:
-        st[idx] = 0.0
+        state[idx] = 0.0
     else:
-        st[idx] = -st[idx]
+        state[idx] = -state[idx]
 
 
 @njit(cache=True)
-def _engage(st, P, idx, flank, n_a, n_b, gap):
+def _engage(state, plant, idx, flank, n_a, n_b, gap):
     """Plastic impact of a free worm on the wheel (and the worms riding on it)."""
-    i_wheel = P[J_TH]
-    if st[X_CA] != 0.0:
-        i_wheel += P[J_A] * n_a * n_a
-    if st[X_CB] != 0.0:
-        i_wheel += P[J_B] * n_b * n_b
+    i_wheel = plant[J_TH]
+    if state[X_CA] != 0.0:
+        i_wheel += plant[J_A] * n_a * n_a
+    if state[X_CB] != 0.0:
+        i_wheel += plant[J_B] * n_b * n_b
     if idx == X_CA:
-        i_w = P[J_A] * n_a * n_a
-        w = st[X_PAD] / n_a
+        i_w = plant[J_A] * n_a * n_a
+        w = state[X_PAD] / n_a
     else:
-        i_w = P[J_B] * n_b * n_b
-        w = st[X_PBD] / n_b
-    v = (i_wheel * st[X_THD] + i_w * w) / (i_wheel + i_w)
-    st[idx] = flank
-    st[X_THD] = v
-    th = st[X_TH]
-    if st[X_CA] != 0.0:
-        st[X_PAD] = n_a * v
-        st[X_PA] = n_a * (th - (0.0 if st[X_CA] > 0.0 else gap))
-    if st[X_CB] != 0.0:
-        st[X_PBD] = n_b * v
-        st[X_PB] = n_b * (th + (0.0 if st[X_CB] > 0.0 else gap))
+        i_w = plant[J_B] * n_b * n_b
+        w = state[X_PBD] / n_b
+    v = (i_wheel * state[X_THD] + i_w * w) / (i_wheel + i_w)
+    state[idx] = flank
+    state[X_THD] = v
+    th = state[X_TH]
+    if state[X_CA] != 0.0:
+        state[X_PAD] = n_a * v
+        state[X_PA] = n_a * (th - (0.0 if state[X_CA] > 0.0 else gap))
+    if state[X_CB] != 0.0:
+        state[X_PBD] = n_b * v
+        state[X_PB] = n_b * (th + (0.0 if state[X_CB] > 0.0 else gap))
+
+
+# --------------------------------------------------------------------------- controller
+
+
+@njit(cache=True)
+def _controller_constants(ctrl):
+    """What the controller derives once from ``ctrl`` (CC_* layout): its period, the
+    lead angle's sin/cos/tan and the reduction ratios of its estimates, the follower
+    ramp per period and the low-pass gains of the speed and acceleration filters."""
+    est = ctrl  # the controller's plant estimates: the first N_PLANT entries
+    cc = np.zeros(N_CC)
+    rate = ctrl[N_PLANT + K_RATE]
+    ts = 1.0 / rate
+    cc[CC_RATE] = rate
+    cc[CC_TS] = ts
+    eg = est[GAMMA]
+    cc[CC_SG], cc[CC_CG], cc[CC_TG] = np.sin(eg), np.cos(eg), np.tan(eg)
+    cc[CC_N_A] = est[R_TH] / (est[R_A] * cc[CC_TG])
+    cc[CC_N_B] = est[R_TH] / (est[R_B] * cc[CC_TG])
+    cc[CC_SLEW] = ctrl[N_PLANT + K_SLEW] * ts  # N m per control period
+    fc_v = ctrl[N_PLANT + K_VEL_FC]
+    fc_a = ctrl[N_PLANT + K_ACC_FC]
+    cc[CC_A_V] = 1.0 - np.exp(-2.0 * np.pi * fc_v * ts) if fc_v > 0 else 1.0
+    cc[CC_A_ACC] = 1.0 - np.exp(-2.0 * np.pi * fc_a * ts) if fc_a > 0 else 1.0
+    return cc
+
+
+@njit(cache=True)
+def _read_sensors(sim, noise_k, th, pa, pb, tu, tma, tmb, tu_lsb, tm_lsb, single):
+    """What the controller reads at t_k: encoders (floor), torques through the ADC."""
+    if not sim[S_QUANTIZE] > 0.5:
+        return th, pa, pb, tu, tma, tmb
+    res_l, res_w = sim[S_RES_LINK], sim[S_RES_WORM]
+    th_m = np.floor(th / res_l) * res_l
+    pa_m = np.floor(pa / res_w) * res_w
+    pb_m = np.floor(pb / res_w) * res_w if not single else 0.0
+    tu_m = _quantize(tu + sim[S_TU_SIGMA] * noise_k[0], tu_lsb, sim[S_TU_RANGE])
+    ta_m = _quantize(tma + sim[S_TM_SIGMA] * noise_k[1], tm_lsb, sim[S_TM_RANGE])
+    tb_m = _quantize(tmb + sim[S_TM_SIGMA] * noise_k[2], tm_lsb, sim[S_TM_RANGE])
+    return th_m, pa_m, pb_m, tu_m, ta_m, tb_m
+
+
+@njit(cache=True)
+def _leader(mode, tu_m, dead):
+    """Leader by the sign of the user's torque, with hysteresis: a direction is
+    entered above the deadband and kept until |tau_u| falls below half of it."""
+    if mode != 0.0 and mode * tu_m > 0.5 * dead:
+        return mode
+    return 1.0 if tu_m > dead else (-1.0 if tu_m < -dead else 0.0)
+
+
+@njit(cache=True)
+def _track(cs, ctrl, cc, k, tu_m, th_m, pa_m, pb_m, single):
+    """The admittance demand (eq 14) and the speed estimate; returns the PID's position
+    and speed errors. Updates the CS_* state in place."""
+    rate = cc[CC_RATE]
+    en_a, en_b = cc[CC_N_A], cc[CC_N_B]
+    thd_d = ctrl[N_PLANT + K_KU] * tu_m
+    if ctrl[N_PLANT + K_VEL_SRC] == VEL_LINK:
+        pos_v = th_m
+    elif single:
+        pos_v = pa_m / en_a
+    else:
+        pos_v = 0.5 * (pa_m / en_a + pb_m / en_b)
+    if k == 0:
+        cs[CS_POS_PREV] = pos_v
+        cs[CS_THD_D_PREV] = thd_d
+    else:
+        cs[CS_THETA_D] += thd_d * cc[CC_TS]
+    cs[CS_V_HAT] += cc[CC_A_V] * ((pos_v - cs[CS_POS_PREV]) * rate - cs[CS_V_HAT])
+    cs[CS_THDD_D] += cc[CC_A_ACC] * ((thd_d - cs[CS_THD_D_PREV]) * rate - cs[CS_THDD_D])
+    cs[CS_POS_PREV] = pos_v
+    cs[CS_THD_D_PREV] = thd_d
+    # the position error from the link encoder (the paper's) or the worm encoders,
+    # N/10 times finer: one link count (3.1e-4 rad) times Kp is a 1.6 rad/s^2 step,
+    # which makes slow sliding stick-slip (docs/simulator.md)
+    if ctrl[N_PLANT + K_POS_SRC] == VEL_LINK:
+        e = cs[CS_THETA_D] - th_m
+    elif single:
+        e = cs[CS_THETA_D] - pa_m / en_a
+    else:
+        e = cs[CS_THETA_D] - 0.5 * (pa_m / en_a + pb_m / en_b)
+    return e, thd_d - cs[CS_V_HAT]
+
+
+@njit(cache=True)
+def _computed_torque(cs, est, cc, mode, a_dem, tu_m, ta_m, tb_m, tf, single):
+    """Laws (17)/(19): the motor torques (alpha, beta) and the leader's, unclipped."""
+    esg, ecg, etg = cc[CC_SG], cc[CC_CG], cc[CC_TG]
+    ert, era, erb = est[R_TH], est[R_A], est[R_B]
+    v_hat = cs[CS_V_HAT]
+    v_est = abs(v_hat) * ert / etg  # Delta-hat at the measured speed (eq 17)
+    mu_a = _mu(v_est, est[MU_S_A], est[MU_D_A], est[EPS], ecg)
+    if single:
+        da = _delta(mu_a, mode, esg, ecg, -mode)
+        jt = _reflected(est[J_TH], est[J_A], 0.0, ert, era, erb, etg, da, 1.0)
+        ct_hat = _reflected(est[C_TH], est[C_A], 0.0, ert, era, erb, etg, da, 1.0)
+        ta = (era * da / ert) * (jt * a_dem + ct_hat * v_hat - tu_m)
+        return ta, 0.0, ta
+    mu_b = _mu(v_est, est[MU_S_B], est[MU_D_B], est[EPS], ecg)
+    da = _delta(mu_a, mode, esg, ecg, 1.0)
+    db = _delta(mu_b, mode, esg, ecg, -1.0)
+    jt = _reflected(est[J_TH], est[J_A], est[J_B], ert, era, erb, etg, da, db)
+    ct_hat = _reflected(est[C_TH], est[C_A], est[C_B], ert, era, erb, etg, da, db)
+    base = jt * a_dem + ct_hat * v_hat - tu_m
+    if mode > 0.0:  # beta unwinding, eq (19); alpha follows
+        ta = _slew(cs[CS_TA_CMD], tf, cc[CC_SLEW])
+        tb = (erb * db / ert) * (base - ta_m * ert / (era * da))
+        return ta, tb, tb
+    # alpha unwinding, eq (17); beta follows
+    tb = _slew(cs[CS_TB_CMD], -tf, cc[CC_SLEW])
+    ta = (era * da / ert) * (base - tb_m * ert / (erb * db))
+    return ta, tb, ta
+
+
+@njit(cache=True)
+def _command(cs, ctrl, cc, e, ed, tu_m, ta_m, tb_m, dac_lsb, quantize, single):
+    """PID (18)/(20) on the leader with anti-windup, the computed-torque law, the
+    torque limit and the DAC: sets CS_TA_CMD, CS_TB_CMD (closed loop, moving)."""
+    c0 = N_PLANT
+    ts = cc[CC_TS]
+    ilim = ctrl[c0 + K_ILIM]
+    tlim = ctrl[c0 + K_TLIM]
+    mode = cs[CS_MODE]
+    if mode > 0.0:
+        kp, ki, kd = ctrl[c0 + K_KP_B], ctrl[c0 + K_KI_B], ctrl[c0 + K_KD_B]
+        cs[CS_EI_B] += e * ts
+        cs[CS_EI_B] = min(max(cs[CS_EI_B], -ilim), ilim)
+        ei = cs[CS_EI_B]
+    else:
+        kp, ki, kd = ctrl[c0 + K_KP_A], ctrl[c0 + K_KI_A], ctrl[c0 + K_KD_A]
+        cs[CS_EI_A] += e * ts
+        cs[CS_EI_A] = min(max(cs[CS_EI_A], -ilim), ilim)
+        ei = cs[CS_EI_A]
+    # never demand a transient acceleration along the motion larger than the follower
+    # can carry; braking presses both flanks harder and is not limited, nor is the
+    # integral, which holds the model's bias
+    a_dem = kd * ed + kp * e + cs[CS_THDD_D]
+    amax = ctrl[c0 + K_AMAX]
+    if mode * a_dem > amax:
+        a_dem = mode * amax
+    a_dem += ki * ei
+    ta, tb, lead = _computed_torque(cs, ctrl, cc, mode, a_dem, tu_m, ta_m, tb_m,
+                                    ctrl[c0 + K_TF], single)  # fmt: skip
+    # anti-windup: undo this step's integration when the leader saturates
+    if abs(lead) > tlim:
+        if mode > 0.0:
+            cs[CS_EI_B] -= e * ts
+        else:
+            cs[CS_EI_A] -= e * ts
+    ta_cmd = min(max(ta, -tlim), tlim)
+    tb_cmd = min(max(tb, -tlim), tlim)
+    if quantize:
+        ta_cmd = np.round(ta_cmd / dac_lsb) * dac_lsb
+        tb_cmd = np.round(tb_cmd / dac_lsb) * dac_lsb
+    cs[CS_TA_CMD] = ta_cmd
+    cs[CS_TB_CMD] = tb_cmd
+
+
+# --------------------------------------------------------------------------- one period
+
+
+@njit(cache=True)
+def _record(o, state, th, th_m, pa_m, pb_m, tu_m, tu, cs, motor):
+    """The sample at t_k (before the plant moves on): truth, readings, commands."""
+    o[O_THETA] = th
+    o[O_THETA_DOT] = state[X_THD]
+    o[O_PHI_A] = state[X_PA]
+    o[O_PHI_B] = state[X_PB]
+    o[O_THETA_M] = th_m
+    o[O_PHI_A_M] = pa_m
+    o[O_PHI_B_M] = pb_m
+    o[O_TAU_U_M] = tu_m
+    o[O_TAU_A_CMD] = cs[CS_TA_CMD]
+    o[O_TAU_B_CMD] = cs[CS_TB_CMD]
+    o[O_THETA_D] = cs[CS_THETA_D]
+    o[O_TAU_A] = motor[0]
+    o[O_TAU_B] = motor[1]
+    o[O_MODE] = cs[CS_MODE]
+    o[O_TAU_U] = tu
+    o[O_PHI_A_DOT] = state[X_PAD]
+    o[O_PHI_B_DOT] = state[X_PBD]
+
+
+@njit(cache=True)
+def _plant_period(o, state, force, motor, plant, sg, cg, tg, tau_u_fine, i0, nsub, dt,
+                  a_cur, ta_cmd, tb_cmd, n_a, n_b, gap, single):  # fmt: skip
+    """The plant over [t_k, t_k + Ts), the commands held: ``nsub`` steps of the current
+    loop (``motor``: the two motor torques) and the plant. Fills the contact columns
+    of ``o``; returns the sums of the motor torques over the steps."""
+    sum_a = 0.0
+    sum_b = 0.0
+    na_min = 1e300
+    nb_min = 1e300
+    lost_a = 0.0
+    lost_b = 0.0
+    for j in range(nsub):
+        motor[0] += a_cur * (ta_cmd - motor[0])
+        motor[1] += a_cur * (tb_cmd - motor[1])
+        sum_a += motor[0]
+        sum_b += motor[1]
+        _plant_step(state, force, plant, sg, cg, tg, tau_u_fine[i0 + j], motor[0], motor[1],
+                    dt, n_a, n_b, gap, single, True)  # fmt: skip
+        na_min = min(na_min, force[0])
+        nb_min = min(nb_min, force[1])
+        if state[X_CA] != 1.0:
+            lost_a = 1.0
+        if state[X_CB] != 1.0:
+            lost_b = 1.0
+    o[O_NA_MIN] = na_min
+    o[O_NB_MIN] = nb_min if not single else 0.0
+    o[O_NA] = force[0]
+    o[O_NB] = force[1]
+    o[O_LOST_A] = lost_a
+    o[O_LOST_B] = lost_b
+    return sum_a, sum_b
 
 
 @njit(cache=True, nogil=True)  # nogil: independent runs can share a thread pool
-def run_kernel(P0, P_rate, K, S, tau_u_fine, noise, cmd_open, out):
+def run_kernel(plant0, plant_rate, ctrl, sim, tau_u_fine, noise, cmd_open, out):
     """Simulate ``out.shape[0]`` control periods.
 
     Args:
-        P0: true plant at t = 0 (N_PLANT floats, PlantParams order).
-        P_rate: its drift per second (same layout; zeros for a constant plant):
-            the plant of control period k is ``P0 + t_k P_rate``.
-        K: controller: estimates (first N_PLANT, same order) then N_CTRL settings.
-        S: simulation configuration (N_SIM floats).
+        plant0: true plant at t = 0 (N_PLANT floats, PlantParams order).
+        plant_rate: its drift per second (same layout; zeros for a constant plant):
+            the plant of control period k is ``plant0 + t_k plant_rate``.
+        ctrl: controller: its plant estimates (first N_PLANT, same order) then
+            N_CTRL settings (K_* layout).
+        sim: simulation configuration (N_SIM floats, S_* layout).
         tau_u_fine: user torque at every plant step, N m (n_ctrl * substeps).
         noise: standard-normal draws, shape (n_ctrl, 5): tau_u, the two motor-torque
             readings the controller uses, the two logged motor torques.
-        cmd_open: motor torques (n_ctrl, 2) used when S[S_OPEN_LOOP] is set.
+        cmd_open: motor torques (n_ctrl, 2) used when sim[S_OPEN_LOOP] is set.
         out: (n_ctrl, N_OUT) output, filled in place.
     """
     n_ctrl = out.shape[0]
-    P = P0.copy()
-    drifting = np.any(P_rate != 0.0)
-    nsub = int(S[S_SUBSTEPS])
-    rate = K[N_PLANT + K_RATE]
-    Ts = 1.0 / rate
-    dt = Ts / nsub
-    single = S[S_SINGLE] > 0.5
-    open_loop = S[S_OPEN_LOOP] > 0.5
-    quantize = S[S_QUANTIZE] > 0.5
+    plant = plant0.copy()
+    drifting = np.any(plant_rate != 0.0)
+    nsub = int(sim[S_SUBSTEPS])
+    cc = _controller_constants(ctrl)
+    ts = cc[CC_TS]
+    dt = ts / nsub
+    single = sim[S_SINGLE] > 0.5
+    open_loop = sim[S_OPEN_LOOP] > 0.5
+    quantize = sim[S_QUANTIZE] > 0.5
 
-    # --- true plant constants
-    tg = np.tan(P[GAMMA])
-    psg, pcg, ptg = np.sin(P[GAMMA]), np.cos(P[GAMMA]), tg  # the plant step's (drifts)
-    rt, ra, rb = P[R_TH], P[R_A], P[R_B]
-    n_a = rt / (ra * tg)
-    n_b = rt / (rb * tg)
-    gap = P[BACKLASH]
-    c_mesh = 1.0 / S[S_K_TOOTH] + P[C_EF]  # rad/(N m) at the link
+    # --- true plant constants: lead angle (the plant step's, it drifts), ratios, gap
+    tg = np.tan(plant[GAMMA])
+    psg, pcg, ptg = np.sin(plant[GAMMA]), np.cos(plant[GAMMA]), tg
+    n_a = plant[R_TH] / (plant[R_A] * tg)
+    n_b = plant[R_TH] / (plant[R_B] * tg)
+    gap = plant[BACKLASH]
+    c_mesh = 1.0 / sim[S_K_TOOTH] + plant[C_EF]  # rad/(N m) at the link
     # current loop: first order, or none (the command acts at once) for t_current <= 0
-    a_cur = 1.0 - np.exp(-dt / S[S_T_CURRENT]) if S[S_T_CURRENT] > 0.0 else 1.0
+    a_cur = 1.0 - np.exp(-dt / sim[S_T_CURRENT]) if sim[S_T_CURRENT] > 0.0 else 1.0
 
-    # --- controller constants (estimates)
-    E = K  # estimates in the first N_PLANT entries
-    C0 = N_PLANT
-    eg = E[GAMMA]
-    esg, ecg, etg = np.sin(eg), np.cos(eg), np.tan(eg)
-    ert, era, erb = E[R_TH], E[R_A], E[R_B]
-    en_a = ert / (era * etg)
-    en_b = ert / (erb * etg)
-    ku = K[C0 + K_KU]
-    tf = K[C0 + K_TF]
-    th_hold = K[C0 + K_TH]
-    tlim = K[C0 + K_TLIM]
-    dead = K[C0 + K_DEAD]
-    ilim = K[C0 + K_ILIM]
-    amax = K[C0 + K_AMAX]
-    slew = K[C0 + K_SLEW] * Ts  # N m per control period
-    vel_link = K[C0 + K_VEL_SRC] == VEL_LINK
-    pos_link = K[C0 + K_POS_SRC] == VEL_LINK
-    a_v = 1.0 - np.exp(-2.0 * np.pi * K[C0 + K_VEL_FC] * Ts) if K[C0 + K_VEL_FC] > 0 else 1.0
-    a_acc = 1.0 - np.exp(-2.0 * np.pi * K[C0 + K_ACC_FC] * Ts) if K[C0 + K_ACC_FC] > 0 else 1.0
+    # --- converters: the torque readings' ADC and the motor commands' DAC
+    levels = 2.0 ** sim[S_ADC_BITS]
+    tu_lsb = 2.0 * sim[S_TU_RANGE] / levels
+    tm_lsb = 2.0 * sim[S_TM_RANGE] / levels
+    dac_lsb = 2.0 * ctrl[N_PLANT + K_TLIM] / levels
+    th_hold = ctrl[N_PLANT + K_TH]
+    dead = ctrl[N_PLANT + K_DEAD]
 
-    # --- sensors
-    res_l = S[S_RES_LINK]
-    res_w = S[S_RES_WORM]
-    levels = 2.0 ** S[S_ADC_BITS]
-    tu_fs, tm_fs = S[S_TU_RANGE], S[S_TM_RANGE]
-    tu_lsb = 2.0 * tu_fs / levels
-    tm_lsb = 2.0 * tm_fs / levels
-    dac_lsb = 2.0 * tlim / levels
-
-    # --- state: mesh-side wheel angle, worms, contact states (+1 lead, -1 trail, 0 free)
-    st = np.zeros(8)
-    st[X_TH] = S[S_TH0]
-    st[X_PA] = st[X_TH] * n_a
-    st[X_PB] = st[X_TH] * n_b
-    st[X_CA] = 1.0
-    st[X_CB] = 0.0 if single else 1.0
-    frc = np.zeros(2)
-    th = st[X_TH]
-    tma = 0.0
-    tmb = 0.0
-    theta_d = th
-    ei_a = 0.0
-    ei_b = 0.0
-    v_hat = 0.0
-    thdd_d = 0.0
-    pos_prev = 0.0
-    thd_d_prev = 0.0
-    ta_cmd = 0.0
-    tb_cmd = 0.0
-    s_mode = 0.0
+    state = np.zeros(8)  # the plant (X_* layout)
+    state[X_TH] = sim[S_TH0]
+    state[X_PA] = state[X_TH] * n_a
+    state[X_PB] = state[X_TH] * n_b
+    state[X_CA] = 1.0
+    state[X_CB] = 0.0 if single else 1.0
+    force = np.zeros(2)  # signed contact forces of the last plant step
+    motor = np.zeros(2)  # motor torques (current loop output), alpha and beta
+    cs = np.zeros(N_CS)  # the controller (CS_* layout)
+    cs[CS_THETA_D] = state[X_TH]
 
     for k in range(n_ctrl):
         i0 = k * nsub
         if drifting:  # friction and damping that drift with temperature and wear
-            P[:] = P0 + (k * Ts) * P_rate
-            psg, pcg, ptg = np.sin(P[GAMMA]), np.cos(P[GAMMA]), np.tan(P[GAMMA])
-        tu_true = tau_u_fine[i0]
-        coupled = st[X_CA] != 0.0 or st[X_CB] != 0.0
-        th = st[X_TH] + (c_mesh * tu_true if coupled else 0.0)  # link angle, rad
-        pa = st[X_PA]
-        pb = st[X_PB]
-        # ---------------- sensors at t_k
-        if quantize:
-            th_m = np.floor(th / res_l) * res_l
-            pa_m = np.floor(pa / res_w) * res_w
-            pb_m = np.floor(pb / res_w) * res_w if not single else 0.0
-            tu_m = _quantize(tu_true + S[S_TU_SIGMA] * noise[k, 0], tu_lsb, tu_fs)
-            ta_meas = _quantize(tma + S[S_TM_SIGMA] * noise[k, 1], tm_lsb, tm_fs)
-            tb_meas = _quantize(tmb + S[S_TM_SIGMA] * noise[k, 2], tm_lsb, tm_fs)
-        else:
-            th_m, pa_m, pb_m, tu_m, ta_meas, tb_meas = th, pa, pb, tu_true, tma, tmb
-
-        # ---------------- controller
-        # leader by the sign of the user's torque, with hysteresis: a direction is
-        # entered above the deadband and kept until |tau_u| falls below half of it
-        if s_mode != 0.0 and s_mode * tu_m > 0.5 * dead:
-            pass
-        else:
-            s_mode = 1.0 if tu_m > dead else (-1.0 if tu_m < -dead else 0.0)
-        thd_d = ku * tu_m
-        if vel_link:
-            pos_v = th_m
-        elif single:
-            pos_v = pa_m / en_a
-        else:
-            pos_v = 0.5 * (pa_m / en_a + pb_m / en_b)
-        if k == 0:
-            pos_prev = pos_v
-            thd_d_prev = thd_d
-        else:
-            theta_d += thd_d * Ts
-        v_hat += a_v * ((pos_v - pos_prev) * rate - v_hat)
-        thdd_d += a_acc * ((thd_d - thd_d_prev) * rate - thdd_d)
-        pos_prev = pos_v
-        thd_d_prev = thd_d
-        # the position error from the link encoder (the paper's) or the worm encoders,
-        # N/10 times finer: one link count (3.1e-4 rad) times Kp is a 1.6 rad/s^2 step,
-        # which makes slow sliding stick-slip (docs/simulator.md)
-        if pos_link:
-            e = theta_d - th_m
-        elif single:
-            e = theta_d - pa_m / en_a
-        else:
-            e = theta_d - 0.5 * (pa_m / en_a + pb_m / en_b)
-        ed = thd_d - v_hat
-
+            plant[:] = plant0 + (k * ts) * plant_rate
+            psg, pcg, ptg = np.sin(plant[GAMMA]), np.cos(plant[GAMMA]), np.tan(plant[GAMMA])
+        tu = tau_u_fine[i0]
+        coupled = state[X_CA] != 0.0 or state[X_CB] != 0.0
+        th = state[X_TH] + (c_mesh * tu if coupled else 0.0)  # link angle, rad
+        th_m, pa_m, pb_m, tu_m, ta_m, tb_m = _read_sensors(
+            sim, noise[k], th, state[X_PA], state[X_PB], tu, motor[0], motor[1], tu_lsb,
+            tm_lsb, single,
+        )  # fmt: skip
+        cs[CS_MODE] = _leader(cs[CS_MODE], tu_m, dead)
+        e, ed = _track(cs, ctrl, cc, k, tu_m, th_m, pa_m, pb_m, single)
         if open_loop:
-            ta_cmd = cmd_open[k, 0]
-            tb_cmd = cmd_open[k, 1]
-        elif s_mode == 0.0:  # hold: both flanks pressed lightly, no unwinding
-            ta_cmd = th_hold if not single else 0.0
-            tb_cmd = -th_hold if not single else 0.0
+            cs[CS_TA_CMD] = cmd_open[k, 0]
+            cs[CS_TB_CMD] = cmd_open[k, 1]
+        elif cs[CS_MODE] == 0.0:  # hold: both flanks pressed lightly, no unwinding
+            cs[CS_TA_CMD] = th_hold if not single else 0.0
+            cs[CS_TB_CMD] = -th_hold if not single else 0.0
         else:
-            if s_mode > 0.0:
-                kp, ki, kd = K[C0 + K_KP_B], K[C0 + K_KI_B], K[C0 + K_KD_B]
-                ei_b += e * Ts
-                ei_b = min(max(ei_b, -ilim), ilim)
-                ei = ei_b
-            else:
-                kp, ki, kd = K[C0 + K_KP_A], K[C0 + K_KI_A], K[C0 + K_KD_A]
-                ei_a += e * Ts
-                ei_a = min(max(ei_a, -ilim), ilim)
-                ei = ei_a
-            # never demand a transient acceleration along the motion larger than
-            # the follower can carry; braking presses both flanks harder and is
-            # not limited, nor is the integral, which holds the model's bias
-            a_dem = kd * ed + kp * e + thdd_d
-            clamped = s_mode * a_dem > amax
-            if clamped:
-                a_dem = s_mode * amax
-            a_dem += ki * ei
-            v_est = abs(v_hat) * ert / etg  # Delta-hat at the measured speed (eq 17)
-            mu_a = _mu(v_est, E[MU_S_A], E[MU_D_A], E[EPS], ecg)
-            if single:
-                da = _delta(mu_a, s_mode, esg, ecg, -s_mode)
-                jt = _reflected(E[J_TH], E[J_A], 0.0, ert, era, erb, etg, da, 1.0)
-                ct_hat = _reflected(E[C_TH], E[C_A], 0.0, ert, era, erb, etg, da, 1.0)
-                ta = (era * da / ert) * (jt * a_dem + ct_hat * v_hat - tu_m)
-                tb = 0.0
-                lead = ta
-            else:
-                mu_b = _mu(v_est, E[MU_S_B], E[MU_D_B], E[EPS], ecg)
-                da = _delta(mu_a, s_mode, esg, ecg, 1.0)
-                db = _delta(mu_b, s_mode, esg, ecg, -1.0)
-                jt = _reflected(E[J_TH], E[J_A], E[J_B], ert, era, erb, etg, da, db)
-                ct_hat = _reflected(E[C_TH], E[C_A], E[C_B], ert, era, erb, etg, da, db)
-                base = jt * a_dem + ct_hat * v_hat - tu_m
-                if s_mode > 0.0:  # beta unwinding, eq (19); alpha follows
-                    ta = _slew(ta_cmd, tf, slew)
-                    tb = (erb * db / ert) * (base - ta_meas * ert / (era * da))
-                    lead = tb
-                else:  # alpha unwinding, eq (17); beta follows
-                    tb = _slew(tb_cmd, -tf, slew)
-                    ta = (era * da / ert) * (base - tb_meas * ert / (erb * db))
-                    lead = ta
-            # anti-windup: undo this step's integration when the leader saturates
-            if abs(lead) > tlim:
-                if s_mode > 0.0:
-                    ei_b -= e * Ts
-                else:
-                    ei_a -= e * Ts
-            ta_cmd = min(max(ta, -tlim), tlim)
-            tb_cmd = min(max(tb, -tlim), tlim)
-            if quantize:
-                ta_cmd = np.round(ta_cmd / dac_lsb) * dac_lsb
-                tb_cmd = np.round(tb_cmd / dac_lsb) * dac_lsb
-
-        # ---------------- record the sample at t_k
+            _command(cs, ctrl, cc, e, ed, tu_m, ta_m, tb_m, dac_lsb, quantize, single)
         o = out[k]
-        o[O_THETA] = th
-        o[O_THETA_DOT] = st[X_THD]
-        o[O_PHI_A] = pa
-        o[O_PHI_B] = pb
-        o[O_THETA_M] = th_m
-        o[O_PHI_A_M] = pa_m
-        o[O_PHI_B_M] = pb_m
-        o[O_TAU_U_M] = tu_m
-        o[O_TAU_A_CMD] = ta_cmd
-        o[O_TAU_B_CMD] = tb_cmd
-        o[O_THETA_D] = theta_d
-        o[O_TAU_A] = tma
-        o[O_TAU_B] = tmb
-        o[O_MODE] = s_mode
-        o[O_TAU_U] = tu_true
-        o[O_PHI_A_DOT] = st[X_PAD]
-        o[O_PHI_B_DOT] = st[X_PBD]
-        na_min = 1e300
-        nb_min = 1e300
-        lost_a = 0.0
-        lost_b = 0.0
-
-        # ---------------- plant, command held over [t_k, t_k + Ts)
-        sum_a = 0.0
-        sum_b = 0.0
-        for j in range(nsub):
-            tma += a_cur * (ta_cmd - tma)
-            tmb += a_cur * (tb_cmd - tmb)
-            sum_a += tma
-            sum_b += tmb
-            _plant_step(
-                st, frc, P, psg, pcg, ptg, tau_u_fine[i0 + j], tma, tmb, dt, n_a, n_b, gap,
-                single, True,
-            )  # fmt: skip
-            na_min = min(na_min, frc[0])
-            nb_min = min(nb_min, frc[1])
-            if st[X_CA] != 1.0:
-                lost_a = 1.0
-            if st[X_CB] != 1.0:
-                lost_b = 1.0
-        o[O_NA_MIN] = na_min
-        o[O_NB_MIN] = nb_min if not single else 0.0
-        o[O_NA] = frc[0]
-        o[O_NB] = frc[1]
-        o[O_LOST_A] = lost_a
-        o[O_LOST_B] = lost_b
+        _record(o, state, th, th_m, pa_m, pb_m, tu_m, tu, cs, motor)
+        sum_a, sum_b = _plant_period(
+            o, state, force, motor, plant, psg, pcg, ptg, tau_u_fine, i0, nsub, dt, a_cur,
+            cs[CS_TA_CMD], cs[CS_TB_CMD], n_a, n_b, gap, single,
+        )  # fmt: skip
         # the logged motor torque is the current measured over the period (what
         # acted, docs/data.md's timing), through the 12-bit ADC
         if quantize:
-            o[O_TAU_A_LOG] = _quantize(sum_a / nsub + S[S_TM_SIGMA] * noise[k, 3], tm_lsb, tm_fs)
-            o[O_TAU_B_LOG] = _quantize(sum_b / nsub + S[S_TM_SIGMA] * noise[k, 4], tm_lsb, tm_fs)
+            sigma, fs = sim[S_TM_SIGMA], sim[S_TM_RANGE]
+            o[O_TAU_A_LOG] = _quantize(sum_a / nsub + sigma * noise[k, 3], tm_lsb, fs)
+            o[O_TAU_B_LOG] = _quantize(sum_b / nsub + sigma * noise[k, 4], tm_lsb, fs)
         else:
             o[O_TAU_A_LOG] = sum_a / nsub
             o[O_TAU_B_LOG] = sum_b / nsub
