@@ -25,13 +25,13 @@ docs/estimators.md; tests/test_breakaway.py.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
+from calib.estimators.fitted import Fitted
 from calib.io.run import Run
 from calib.model import mechanics as mech
 from calib.model.params import PlantParams
@@ -167,7 +167,7 @@ def threshold(p: PlantParams, o: Onset) -> float:
 
 
 @dataclass
-class BreakawayEstimator:
+class BreakawayEstimator(Fitted):
     """``fit(runs, prior)``: ``mu_s`` per worm from the onsets (module docstring).
 
     Args:
@@ -177,12 +177,6 @@ class BreakawayEstimator:
 
     max_rel_std: float = 0.1
     rest_s: float = 0.3
-
-    params_: dict[str, float] = field(init=False, default_factory=dict)
-    std_: dict[str, float] = field(init=False, default_factory=dict)
-    identified_: dict[str, bool] = field(init=False, default_factory=dict)
-    reasons_: dict[str, str] = field(init=False, default_factory=dict)
-    diagnostics_: dict[str, Any] = field(init=False, default_factory=dict)
 
     def fit(self, runs: Sequence[Run], prior: PlantParams) -> BreakawayEstimator:
         events = [o for r in runs for o in onsets(r, prior, self.rest_s)]

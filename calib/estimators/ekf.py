@@ -27,13 +27,13 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
 
 from calib.estimators.derivatives import differentiate, position_source
+from calib.estimators.fitted import Fitted
 from calib.io.run import Run
 from calib.model.mechanics import STRIBECK_SPEED
 from calib.model.params import PlantParams
@@ -132,7 +132,7 @@ class _JointEKF(ExtendedKalmanFilter):
 
 
 @dataclass
-class DriftEKF:
+class DriftEKF(Fitted):
     """EKF over one or more runs (see module docstring).
 
     Args:
@@ -160,13 +160,8 @@ class DriftEKF:
     initial_std: dict[str, float] = field(default_factory=lambda: dict(INITIAL_STD))
     consider_std: dict[str, float] = field(default_factory=dict)
 
-    params_: dict[str, float] = field(init=False, default_factory=dict)
-    std_: dict[str, float] = field(init=False, default_factory=dict)
-    cov_: NDArray[np.float64] | None = field(init=False, default=None)
-    identified_: dict[str, bool] = field(init=False, default_factory=dict)
-    reasons_: dict[str, str] = field(init=False, default_factory=dict)
-    trajectory_: dict[str, NDArray[np.float64]] = field(init=False, default_factory=dict)
-    diagnostics_: dict[str, Any] = field(init=False, default_factory=dict)
+    cov_: NDArray[np.float64] | None = field(init=False, repr=False, compare=False)
+    trajectory_: dict[str, NDArray[np.float64]] = field(init=False, repr=False, compare=False)
 
     def fit(self, runs: Sequence[Run], prior: PlantParams) -> DriftEKF:
         """Filter the runs in order; the state carries over from one run to the next."""

@@ -37,6 +37,7 @@ from calib.estimators.diagnostics import (
     fit_percent,
 )
 from calib.estimators.equation import Samples, contact_ok, terms
+from calib.estimators.fitted import Fitted
 from calib.estimators.parameters import BOUNDS, ESTIMATED, MAX_REL_STD, METHOD_BIAS
 from calib.estimators.parameters import prior_std as default_prior_std
 from calib.estimators.quantization import coarsen
@@ -125,7 +126,7 @@ def _dilate(mask: NDArray[np.bool_], n: int) -> NDArray[np.bool_]:
 
 
 @dataclass
-class LeastSquaresEstimator:
+class LeastSquaresEstimator(Fitted):
     """Bounded nonlinear least squares on eq (7) (see module docstring).
 
     Args:
@@ -176,15 +177,10 @@ class LeastSquaresEstimator:
     timing_shift: float = 0.0
     noise_bias: bool = True
 
-    params_: dict[str, float] = field(init=False, default_factory=dict)
-    std_: dict[str, float] = field(init=False, default_factory=dict)
-    cov_: NDArray[np.float64] | None = field(init=False, default=None)
-    cov_names_: list[str] = field(init=False, default_factory=list)
-    identified_: dict[str, bool] = field(init=False, default_factory=dict)
-    reasons_: dict[str, str] = field(init=False, default_factory=dict)
-    diagnostics_: dict[str, Any] = field(init=False, default_factory=dict)
-    prior_: PlantParams | None = field(init=False, default=None)
-    prior_std_: dict[str, float] = field(init=False, default_factory=dict)
+    cov_: NDArray[np.float64] | None = field(init=False, repr=False, compare=False)
+    cov_names_: list[str] = field(init=False, repr=False, compare=False)
+    prior_: PlantParams | None = field(init=False, repr=False, compare=False)
+    prior_std_: dict[str, float] = field(init=False, repr=False, compare=False)
 
     # ------------------------------------------------------------------ data
     def _prepare(self, runs: Sequence[Run], prior: PlantParams) -> _Prepared:

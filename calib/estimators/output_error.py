@@ -37,6 +37,7 @@ from scipy.optimize import least_squares
 from threadpoolctl import threadpool_limits
 
 from calib.estimators.derivatives import differentiate, noise_gain
+from calib.estimators.fitted import Fitted
 from calib.estimators.least_squares import (
     LeastSquaresEstimator,
     _null_direction,
@@ -207,7 +208,7 @@ def _monotone(x: NDArray[np.float64]) -> int:
 
 
 @dataclass
-class OutputErrorEstimator:
+class OutputErrorEstimator(Fitted):
     """Multiple-shooting output-error fit of the plant (module docstring).
 
     Args:
@@ -246,13 +247,8 @@ class OutputErrorEstimator:
     substeps: int = 20
     verbose: int = 0
 
-    params_: dict[str, float] = field(init=False, default_factory=dict)
-    std_: dict[str, float] = field(init=False, default_factory=dict)
-    cov_: NDArray[np.float64] | None = field(init=False, default=None)
-    cov_names_: list[str] = field(init=False, default_factory=list)
-    identified_: dict[str, bool] = field(init=False, default_factory=dict)
-    reasons_: dict[str, str] = field(init=False, default_factory=dict)
-    diagnostics_: dict[str, Any] = field(init=False, default_factory=dict)
+    cov_: NDArray[np.float64] | None = field(init=False, repr=False, compare=False)
+    cov_names_: list[str] = field(init=False, repr=False, compare=False)
 
     # ------------------------------------------------------------------ data
     def _windows(self, runs: Sequence[Run], prior: PlantParams) -> _Windows | None:

@@ -25,14 +25,14 @@ and ``METHOD_BIAS["epsilon"]``. tests/test_runup.py.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 from calib.estimators.breakaway import Onset, onsets
+from calib.estimators.fitted import Fitted
 from calib.estimators.parameters import BOUNDS, METHOD_BIAS
 from calib.io.run import Run
 from calib.model.params import ParameterFile, PlantParams
@@ -128,7 +128,7 @@ def _events(runs: Sequence[Run], plant: PlantParams, pre_s: float,
 
 
 @dataclass
-class RunupEstimator:
+class RunupEstimator(Fitted):
     """``fit(runs, plant)``: ``mu_s`` per worm and ``epsilon`` from breakaway run-ups.
 
     Args:
@@ -142,12 +142,6 @@ class RunupEstimator:
     post_s: float = 0.25
     max_rel_std: float = 0.25
     max_nfev: int = 100
-
-    params_: dict[str, float] = field(init=False, default_factory=dict)
-    std_: dict[str, float] = field(init=False, default_factory=dict)
-    identified_: dict[str, bool] = field(init=False, default_factory=dict)
-    reasons_: dict[str, str] = field(init=False, default_factory=dict)
-    diagnostics_: dict[str, Any] = field(init=False, default_factory=dict)
 
     def fit(self, runs: Sequence[Run], plant: PlantParams,
             held_std: dict[str, float] | None = None) -> RunupEstimator:  # fmt: skip
