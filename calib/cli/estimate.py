@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 
@@ -13,6 +13,7 @@ from calib.cli.progress import progress_bar, step
 from calib.cli.simulate import DEFAULT_PARAMS
 from calib.estimators.api import ESTIMATORS, estimate
 from calib.estimators.parameters import prior_std
+from calib.estimators.result import Estimate
 from calib.exitcodes import EXIT_BAD_INPUT, EXIT_SOME_SKIPPED
 from calib.io.errors import LogError
 from calib.io.load import load_runs
@@ -20,15 +21,15 @@ from calib.io.mapping import with_time
 from calib.model.params import ParameterFileError, load_params
 
 
-def _text(result: dict[str, Any]) -> str:
+def _text(result: Estimate) -> str:
     lines = [f"{'parameter':<12} {'value':>12} {'std':>10}  identified"]
-    for n, v in result["params"].items():
-        sd = result["std"].get(n)
-        ok = result["identified"][n]
+    for n, v in result.params.items():
+        sd = result.std.get(n)
+        ok = result.identified[n]
         sd_text = f"{sd:10.3g}" if sd is not None else " " * 10
-        why = "" if ok else f"  ({result['reasons'].get(n, '')})"
+        why = "" if ok else f"  ({result.reasons.get(n, '')})"
         lines.append(f"{n:<12} {v:12.6g} {sd_text}  {'yes' if ok else 'no'}{why}")
-    ls = result["diagnostics"].get("ls")
+    ls = result.diagnostics.get("ls")
     if ls:
         lines.append(f"fit {ls['fit_percent']:.1f} % on {ls['samples_used']} samples")
     return "\n".join(lines)
@@ -71,7 +72,7 @@ def estimate_command(
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(EXIT_BAD_INPUT) from None
     if as_json:
-        typer.echo(dumps(result))
+        typer.echo(dumps(result.as_dict()))
     else:
         typer.echo(_text(result))
     if loaded.skipped:

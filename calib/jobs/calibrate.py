@@ -27,6 +27,7 @@ from calib import __version__
 from calib.atomic import atomic_output, next_numbered, numbered_copy
 from calib.estimators.api import estimate
 from calib.estimators.parameters import prior_std
+from calib.estimators.result import Estimate
 from calib.io._files import log_sha256
 from calib.io.errors import LogError
 from calib.io.load import load_runs
@@ -59,7 +60,7 @@ class CalibrationResult:
     updated: list[str]
     std: dict[str, float]
     reasons: dict[str, str]
-    estimates: dict[str, Any]
+    estimates: Estimate  # read as a mapping it is the dict form (``Estimate.as_dict``)
     measurements: dict[str, Any]
     validation: ValidationResult | None
     out: Path | None  # where the file was written (None: not written)
@@ -186,10 +187,10 @@ def propose(runs: Sequence[Run], paths: Sequence[Path], current: ParameterFile,
         est = estimate(fit_runs, current.plant, estimator, std0)
     except ValueError as exc:
         raise CalibrationInputError(f"{paths[0]}: {exc}") from None
-    identified = [n for n, ok in est["identified"].items() if ok]
-    values = {n: float(est["params"][n]) for n in identified}
-    std = {n: float(est["std"][n]) for n in identified if est["std"][n] is not None}
-    derived = _stribeck_consistency(current, values, est["identified"])
+    identified = [n for n, ok in est.identified.items() if ok]
+    values = {n: float(est.params[n]) for n in identified}
+    std = {n: float(est.std[n]) for n in identified if est.std[n] is not None}
+    derived = _stribeck_consistency(current, values, est.identified)
     values.update(derived)
     mvalues, mstd = _measured_values(measurements)
     values.update(mvalues)
@@ -197,7 +198,7 @@ def propose(runs: Sequence[Run], paths: Sequence[Path], current: ParameterFile,
     plant = current.plant.with_values(**values)
     updated = [n for n, v in values.items()
                if abs(v - getattr(current.plant, n)) > SAME * max(abs(v), 1e-30)]  # fmt: skip
-    reasons = {n: r for n, r in est["reasons"].items() if not est["identified"].get(n)}
+    reasons = {n: r for n, r in est.reasons.items() if not est.identified.get(n)}
     for n in derived:
         reasons[n] = (f"{reasons.get(n, 'not identified')}; scaled with the new mu_d at the "
                       "file's mu_s/mu_d ratio (the Stribeck shape is kept)")  # fmt: skip
@@ -224,17 +225,17 @@ def validate_proposal(result: CalibrationResult, runs: Sequence[Run], paths: Seq
     fit parts).
     """
     est, current, plant = result.estimates, result.current, result.candidate.plant
-    cov = np.asarray(est["cov"]) if est.get("cov") is not None else None
+    cov = None if est.cov is None else np.array(est.cov)  # a writeable copy for validation
     if progress is not None:
         progress("validating", 0, 1)
-    names = list(est.get("cov_names", []))
+    names = list(est.cov_names)
     # the parameters not identified are drawn with the prior std the estimator reports
     # (``frozen_std``); without it they stay at the file's value. The fallback
     # ``prior_std(current)`` (20 %, 50 % for epsilon) is not applied here: with it a
     # closed-loop log alone never validates (measured on worn-excite.mcap: a draw with
     # mu_s_beta +25 % and J_theta +21 % tracks to 1.58e-3 rad > 1.5e-3), a change of
     # what the tool accepts that is the estimator's to make with its frozen_std
-    frozen = est.get("frozen_std") or {}
+    frozen = est.frozen_std
     v = validate(
         result.candidate, plant, cov, names, logs=runs, current=current,
         draws=draws, seed=seed, frozen_std=frozen, around_current=True,
@@ -250,7 +251,7 @@ def validate_proposal(result: CalibrationResult, runs: Sequence[Run], paths: Seq
     calibration = {
         "created": stamp,
         "tool_version": __version__,
-        "estimator": est.get("estimator", "ls"),
+        "estimator": est.estimator,
         "logs": [str(p) for p in paths],
         "logs_sha256": [log_sha256(p) for p in paths],
         "previous_params": str(params_path),
@@ -365,7 +366,6 @@ def calibrate(logs: Sequence[str | Path], out: str | Path,
     )
     step("estimating")
     result = propose(runs, paths, current, estimator, measurements)
-    result.estimates["estimator"] = estimator
     if result.status == "nothing_identified":
         return result
     validate_proposal(result, runs, paths, params, draws, seed, progress, now)

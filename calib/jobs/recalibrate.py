@@ -47,6 +47,7 @@ from calib.jobs.calibrate import (
 )
 from calib.jobs.history import History, JobRecord
 from calib.jobs.lock import job_lock
+from calib.model.params import PlantParams
 from calib.validation.criteria import PAPER_ERROR
 
 TRAJECTORY_POINTS = 200  # EKF trajectory points kept per log and parameter
@@ -180,6 +181,48 @@ def _stamp(t: datetime) -> str:
     return t.strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
+@dataclass
+class _Batch:
+    """The new logs of one job: the usable runs and their paths, a history row per log."""
+
+    runs: list[Run] = field(default_factory=list)
+    paths: list[Path] = field(default_factory=list)
+    log_rows: list[dict] = field(default_factory=list)
+    skipped: list[dict[str, str]] = field(default_factory=list)
+
+
+@dataclass
+class _Job:
+    """One job's fixed context: the file it updates, its history and its options."""
+
+    params: Path
+    history: History
+    started: str
+    params_text: str
+    clock: Callable[[], datetime]
+    min_change: float
+    tracking_threshold: float
+    draws: int
+    seed: int
+    progress: Progress | None
+    note: str = ""  # said after every reason: the file changed since the job that wrote it
+
+    @property
+    def params_sha(self) -> str:
+        return hashlib.sha256(self.params_text.encode()).hexdigest()
+
+    def step(self, name: str, done: int = 0, total: int = 1) -> None:
+        if self.progress is not None:
+            self.progress(name, done, total)
+
+    def record(self, decision: str, reason: str, code: int, logs: list, estimates: list,
+               trajectories: list, validation, files: list) -> int:  # fmt: skip
+        return self.history.record(JobRecord(
+            self.started, _stamp(self.clock()), str(self.params), self.params_sha, decision,
+            reason + self.note, code, __version__, logs, estimates, trajectories, validation,
+            files))  # fmt: skip
+
+
 def _job(logs_dir, params, db, mapping, min_change, tracking_threshold, estimator, draws,
          seed, progress, clock, node=None) -> RecalibrationResult:  # fmt: skip
     from calib.jobs.history import HistoryError
@@ -187,168 +230,193 @@ def _job(logs_dir, params, db, mapping, min_change, tracking_threshold, estimato
     started = _stamp(clock())
     current, mp = load_current(params, mapping, node)
     params_text = params.read_text(encoding="utf-8")
-    params_sha = hashlib.sha256(params_text.encode()).hexdigest()
     try:
         history = History(db).__enter__()
     except HistoryError as exc:
         return RecalibrationResult(EXIT_BAD_CONFIG, "bad_config", str(exc))
+    job = _Job(params, history, started, params_text, clock, min_change, tracking_threshold,
+               draws, seed, progress)  # fmt: skip
     try:
-        candidates = find_logs(logs_dir)
-        digests: dict[Path, str] = {}
-        unhashable: list[dict[str, str]] = []
-        for p in candidates:  # a folder that is not a readable bag is skipped and said
-            try:
-                digests[p] = log_sha256(p)
-            except (LogError, OSError) as exc:
-                if not isinstance(exc, LogError):
-                    exc = LogError(p, "file", f"unreadable ({exc.strerror or exc})")
-                unhashable.append({"file": str(p), "error": str(exc)})
-        seen = history.known(list(digests.values()))
-        # one log per digest (the same bytes under two names are one log)
-        new: dict[str, Path] = {}
-        for p, s in digests.items():
-            if s not in seen and s not in new:
-                new[s] = p
-        note = ""
+        new, unhashable = _new_logs(logs_dir, history)
         last = history.last_written(str(params))
-        if last is not None and last["sha256"] != params_sha:
-            note = " (the parameter file changed since the job that wrote it)"
-
-        def record(decision: str, reason: str, code: int, logs: list, estimates: list,
-                   trajectories: list, validation, files: list) -> int:  # fmt: skip
-            return history.record(JobRecord(
-                started, _stamp(clock()), str(params), params_sha, decision, reason + note,
-                code, __version__, logs, estimates, trajectories, validation, files))  # fmt: skip
-
+        if last is not None and last["sha256"] != job.params_sha:
+            job.note = " (the parameter file changed since the job that wrote it)"
         if not new:
             reason = "no new logs"
-            jid = record("nothing_to_do", reason, EXIT_OK, [], [], [], None, [])
-            return RecalibrationResult(EXIT_OK, "nothing_to_do", reason + note,
+            jid = job.record("nothing_to_do", reason, EXIT_OK, [], [], [], None, [])
+            return RecalibrationResult(EXIT_OK, "nothing_to_do", reason + job.note,
                                        skipped=unhashable, job_id=jid)  # fmt: skip
-        runs: list[Run] = []
-        paths: list[Path] = []
-        log_rows: list[dict] = []
-        skipped: list[dict[str, str]] = list(unhashable)
-        for k, (sha, p) in enumerate(sorted(new.items(), key=lambda kv: str(kv[1]))):
-            if progress is not None:
-                progress("reading logs", k, len(new))
-            try:
-                run = read_run(p, mp)
-            except Exception as exc:  # a bad log is skipped, never fatal
-                if not isinstance(exc, LogError):
-                    exc = LogError(p, "file", f"unreadable ({type(exc).__name__}: {exc})")
-                skipped.append({"file": str(p), "error": str(exc)})
-                log_rows.append({"sha256": sha, "path": str(p), "status": "skipped",
-                                 "error": str(exc)})  # fmt: skip
-                continue
-            t = run.data["t"].to_numpy()
-            runs.append(run)
-            paths.append(p)
-            log_rows.append({"sha256": sha, "path": str(p), "status": "processed",
-                             "duration_s": float(t[-1] - t[0]),
-                             "max_tracking_error_rad": _tracking_error(run)})  # fmt: skip
-        misfits = batch_misfits(runs)
-        for k in sorted(misfits, reverse=True):  # skipped, named and recorded; the rest used
-            p = paths.pop(k)
-            runs.pop(k)
-            row = next(r for r in log_rows if r["path"] == str(p))
-            row.update(status="skipped", error=f"{p}: {misfits[k]}")
-            skipped.append({"file": str(p), "error": row["error"]})
-        if not runs:
-            reason = f"no usable new logs ({len(skipped)} skipped)"
-            jid = record("nothing_to_do", reason, EXIT_OK, log_rows, [], [], None, [])
-            return RecalibrationResult(EXIT_OK, "nothing_to_do", reason + note, [],
-                                       skipped, job_id=jid)  # fmt: skip
+        batch = _read_new(new, mp, unhashable, job)
+        if not batch.runs:
+            reason = f"no usable new logs ({len(batch.skipped)} skipped)"
+            jid = job.record("nothing_to_do", reason, EXIT_OK, batch.log_rows, [], [], None, [])
+            return RecalibrationResult(EXIT_OK, "nothing_to_do", reason + job.note, [],
+                                       batch.skipped, job_id=jid)  # fmt: skip
         sha_of = {str(p): s for s, p in new.items()}
-        estimates: list[dict] = []
-        trajectories: list[dict] = []
-        for k, (run, p) in enumerate(zip(runs, paths, strict=True)):
-            if progress is not None:
-                progress("per-log estimates", k, len(runs))
-            sha = sha_of[str(p)]
-            if len(runs) > 1:  # with one log the batch estimate is this one
-                try:
-                    ls = LeastSquaresEstimator().fit([run], current.plant)
-                    estimates += _estimate_rows("log", sha, ls.params_, ls.std_,
-                                                ls.identified_, current.plant)  # fmt: skip
-                except ValueError:
-                    pass
-            trajectories += _trajectories(run, sha, current.plant)
-        if progress is not None:
-            progress("batch estimate", 0, 1)
+        estimates, trajectories = _per_log(batch, sha_of, current.plant, job)
+        job.step("batch estimate")
         try:
-            prop = propose(runs, paths, current, estimator)
+            prop = propose(batch.runs, batch.paths, current, estimator)
         except CalibrationInputError as exc:
             reason = f"the batch could not be estimated: {exc}"
-            for row in log_rows:  # recorded as skipped, with the reason, not as used
+            for row in batch.log_rows:  # recorded as skipped, with the reason, not as used
                 if row["status"] == "processed":
                     row.update(status="skipped", error=reason)
-            jid = record("nothing_to_do", reason, EXIT_OK, log_rows, estimates, trajectories,
-                         None, [])  # fmt: skip
-            return RecalibrationResult(EXIT_OK, "nothing_to_do", reason, [str(p) for p in paths],
-                                       skipped, job_id=jid)  # fmt: skip
-        prop.estimates["estimator"] = estimator
-        est = prop.estimates
-        scope_sha = sha_of[str(paths[0])] if len(runs) == 1 else None
-        estimates += _estimate_rows("batch" if len(runs) > 1 else "log", scope_sha,
-                                    est["params"], {n: v for n, v in est["std"].items()},
-                                    est["identified"], current.plant)  # fmt: skip
-        if len(runs) == 1:  # also as the batch, so "batch" rows are every job's decision basis
-            estimates += _estimate_rows("batch", None, est["params"], est["std"],
-                                        est["identified"], current.plant)  # fmt: skip
-        moved = {}
-        for n in prop.identified:
-            sd = est["std"].get(n)
-            if sd is None or not sd > 0:
-                continue
-            moved[n] = float((est["params"][n] - getattr(current.plant, n)) / sd)
-        big = {n: z for n, z in moved.items() if abs(z) > min_change}
-        errs = [e for e in (_tracking_error(r) for r in runs) if e is not None]
-        degraded = bool(errs) and max(errs) > tracking_threshold
-        new_names = [str(p) for p in paths]
-        if not big and not degraded:
-            reason = (
-                f"no identified parameter moved by more than {min_change:g} std "
-                f"(largest {max((abs(z) for z in moved.values()), default=0.0):.2g})"
-            )
-            if errs:
-                reason += (
-                    f"; logged tracking error {max(errs):.2e} rad within {tracking_threshold:g}"
-                )
-            jid = record("no_change", reason, EXIT_OK, log_rows, estimates, trajectories,
-                         None, [])  # fmt: skip
-            return RecalibrationResult(EXIT_OK, "no_change", reason + note, new_names, skipped,
-                                       moved, prop, jid)  # fmt: skip
-        why = []
-        if big:
-            why.append("moved: " + ", ".join(f"{n} {z:+.1f} std" for n, z in big.items()))
-        if degraded:
-            why.append(f"logged tracking error {max(errs):.2e} rad > {tracking_threshold:g}")
-        validate_proposal(prop, runs, paths, params, draws, seed, progress, clock())
-        v = prop.validation
-        vdict = prop.as_dict()["validation"]
-        if not v.passed:
-            reason = (
-                "update needed ("
-                + "; ".join(why)
-                + ") but validation failed: "
-                + (v.violations[0] if v.violations else "?")
-            )
-            jid = record("validation_failed", reason, EXIT_VALIDATION_FAILED, log_rows,
-                         estimates, trajectories, vdict, [])  # fmt: skip
-            return RecalibrationResult(EXIT_VALIDATION_FAILED, "validation_failed", reason + note,
-                                       new_names, skipped, moved, prop, jid)  # fmt: skip
-        write_proposal(prop, params)
-        written = params.read_text(encoding="utf-8")
-        files = [
-            {"role": "previous", "path": str(params), "sha256": params_sha, "content": params_text},
-            {"role": "written", "path": str(params),
-             "sha256": hashlib.sha256(written.encode()).hexdigest(), "content": written},
-        ]  # fmt: skip
-        reason = "updated (" + "; ".join(why) + ")"
-        jid = record("updated", reason, EXIT_OK, log_rows, estimates, trajectories, vdict, files)
-        return RecalibrationResult(EXIT_OK, "updated", reason + note, new_names, skipped, moved,
-                                   prop, jid, None if prop.previous_copy is None
-                                   else str(prop.previous_copy))  # fmt: skip
+            jid = job.record("nothing_to_do", reason, EXIT_OK, batch.log_rows, estimates,
+                             trajectories, None, [])  # fmt: skip
+            return RecalibrationResult(EXIT_OK, "nothing_to_do", reason,
+                                       [str(p) for p in batch.paths], batch.skipped,
+                                       job_id=jid)  # fmt: skip
+        estimates += _batch_rows(prop, batch, sha_of, current.plant)
+        return _decide(job, batch, prop, estimates, trajectories)
     finally:
         history.__exit__(None, None, None)
+
+
+def _new_logs(logs_dir: Path, history: History) -> tuple[dict[str, Path], list[dict[str, str]]]:
+    """The logs in ``logs_dir`` that ``history`` has not seen, by sha256, and the unreadable."""
+    digests: dict[Path, str] = {}
+    unhashable: list[dict[str, str]] = []
+    for p in find_logs(logs_dir):  # a folder that is not a readable bag is skipped and said
+        try:
+            digests[p] = log_sha256(p)
+        except (LogError, OSError) as exc:
+            if not isinstance(exc, LogError):
+                exc = LogError(p, "file", f"unreadable ({exc.strerror or exc})")
+            unhashable.append({"file": str(p), "error": str(exc)})
+    seen = history.known(list(digests.values()))
+    # one log per digest (the same bytes under two names are one log)
+    new: dict[str, Path] = {}
+    for p, s in digests.items():
+        if s not in seen and s not in new:
+            new[s] = p
+    return new, unhashable
+
+
+def _read_new(new: dict[str, Path], mp: Mapping, skipped: list[dict[str, str]],
+              job: _Job) -> _Batch:  # fmt: skip
+    """Read the new logs; one that is bad or cannot join the batch is skipped and recorded."""
+    batch = _Batch(skipped=list(skipped))
+    for k, (sha, p) in enumerate(sorted(new.items(), key=lambda kv: str(kv[1]))):
+        job.step("reading logs", k, len(new))
+        try:
+            run = read_run(p, mp)
+        except Exception as exc:  # a bad log is skipped, never fatal
+            if not isinstance(exc, LogError):
+                exc = LogError(p, "file", f"unreadable ({type(exc).__name__}: {exc})")
+            batch.skipped.append({"file": str(p), "error": str(exc)})
+            batch.log_rows.append({"sha256": sha, "path": str(p), "status": "skipped",
+                                   "error": str(exc)})  # fmt: skip
+            continue
+        t = run.data["t"].to_numpy()
+        batch.runs.append(run)
+        batch.paths.append(p)
+        batch.log_rows.append({"sha256": sha, "path": str(p), "status": "processed",
+                               "duration_s": float(t[-1] - t[0]),
+                               "max_tracking_error_rad": _tracking_error(run)})  # fmt: skip
+    misfits = batch_misfits(batch.runs)
+    for k in sorted(misfits, reverse=True):  # skipped, named and recorded; the rest used
+        p = batch.paths.pop(k)
+        batch.runs.pop(k)
+        row = next(r for r in batch.log_rows if r["path"] == str(p))
+        row.update(status="skipped", error=f"{p}: {misfits[k]}")
+        batch.skipped.append({"file": str(p), "error": row["error"]})
+    return batch
+
+
+def _per_log(batch: _Batch, sha_of: dict[str, str], prior: PlantParams,
+             job: _Job) -> tuple[list[dict], list[dict]]:  # fmt: skip
+    """Each log's own least-squares rows (with several logs) and its EKF trajectories."""
+    estimates: list[dict] = []
+    trajectories: list[dict] = []
+    for k, (run, p) in enumerate(zip(batch.runs, batch.paths, strict=True)):
+        job.step("per-log estimates", k, len(batch.runs))
+        sha = sha_of[str(p)]
+        if len(batch.runs) > 1:  # with one log the batch estimate is this one
+            try:
+                ls = LeastSquaresEstimator().fit([run], prior)
+                estimates += _estimate_rows("log", sha, ls.params_, ls.std_, ls.identified_,
+                                            prior)  # fmt: skip
+            except ValueError:
+                pass
+        trajectories += _trajectories(run, sha, prior)
+    return estimates, trajectories
+
+
+def _batch_rows(prop: CalibrationResult, batch: _Batch, sha_of: dict[str, str],
+                prior: PlantParams) -> list[dict]:  # fmt: skip
+    """The batch estimate's rows: ``batch`` scope, and ``log`` too when it is one log's."""
+    est = prop.estimates
+    if len(batch.runs) > 1:
+        return _estimate_rows("batch", None, est.params, est.std, est.identified, prior)
+    # also as the batch, so "batch" rows are every job's decision basis
+    sha = sha_of[str(batch.paths[0])]
+    return [*_estimate_rows("log", sha, est.params, est.std, est.identified, prior),
+            *_estimate_rows("batch", None, est.params, est.std, est.identified, prior)]  # fmt: skip
+
+
+def _moved(prop: CalibrationResult, prior: PlantParams) -> dict[str, float]:
+    """How far each identified parameter moved from ``prior``, in its std."""
+    est, moved = prop.estimates, {}
+    for n in prop.identified:
+        sd = est.std.get(n)
+        if sd is None or not sd > 0:
+            continue
+        moved[n] = float((est.params[n] - getattr(prior, n)) / sd)
+    return moved
+
+
+def _decide(job: _Job, batch: _Batch, prop: CalibrationResult, estimates: list[dict],
+            trajectories: list[dict]) -> RecalibrationResult:  # fmt: skip
+    """No change, or validate and write the candidate: the decision, recorded."""
+    moved = _moved(prop, prop.current.plant)
+    big = {n: z for n, z in moved.items() if abs(z) > job.min_change}
+    errs = [e for e in (_tracking_error(r) for r in batch.runs) if e is not None]
+    degraded = bool(errs) and max(errs) > job.tracking_threshold
+    new_names = [str(p) for p in batch.paths]
+    rows = (batch.log_rows, estimates, trajectories)
+    if not big and not degraded:
+        reason = (
+            f"no identified parameter moved by more than {job.min_change:g} std "
+            f"(largest {max((abs(z) for z in moved.values()), default=0.0):.2g})"
+        )
+        if errs:
+            reason += (
+                f"; logged tracking error {max(errs):.2e} rad within {job.tracking_threshold:g}"
+            )
+        jid = job.record("no_change", reason, EXIT_OK, *rows, None, [])
+        return RecalibrationResult(EXIT_OK, "no_change", reason + job.note, new_names,
+                                   batch.skipped, moved, prop, jid)  # fmt: skip
+    why = []
+    if big:
+        why.append("moved: " + ", ".join(f"{n} {z:+.1f} std" for n, z in big.items()))
+    if degraded:
+        why.append(f"logged tracking error {max(errs):.2e} rad > {job.tracking_threshold:g}")
+    validate_proposal(prop, batch.runs, batch.paths, job.params, job.draws, job.seed,
+                      job.progress, job.clock())  # fmt: skip
+    v = prop.validation
+    vdict = prop.as_dict()["validation"]
+    if not v.passed:
+        reason = (
+            "update needed ("
+            + "; ".join(why)
+            + ") but validation failed: "
+            + (v.violations[0] if v.violations else "?")
+        )
+        jid = job.record("validation_failed", reason, EXIT_VALIDATION_FAILED, *rows, vdict, [])
+        return RecalibrationResult(EXIT_VALIDATION_FAILED, "validation_failed",
+                                   reason + job.note, new_names, batch.skipped, moved, prop,
+                                   jid)  # fmt: skip
+    write_proposal(prop, job.params)
+    written = job.params.read_text(encoding="utf-8")
+    files = [
+        {"role": "previous", "path": str(job.params), "sha256": job.params_sha,
+         "content": job.params_text},
+        {"role": "written", "path": str(job.params),
+         "sha256": hashlib.sha256(written.encode()).hexdigest(), "content": written},
+    ]  # fmt: skip
+    reason = "updated (" + "; ".join(why) + ")"
+    jid = job.record("updated", reason, EXIT_OK, *rows, vdict, files)
+    return RecalibrationResult(EXIT_OK, "updated", reason + job.note, new_names, batch.skipped,
+                               moved, prop, jid, None if prop.previous_copy is None
+                               else str(prop.previous_copy))  # fmt: skip
