@@ -6,7 +6,9 @@ so ``import calib`` stays cheap:
 - :func:`read_run` / :func:`write_run` -> :class:`Run`: a log in SI units.
 - :func:`load_params` / :func:`save_params` -> :class:`ParameterFile` (its
   :class:`PlantParams`): the ROS 2 parameter file.
-- :func:`estimate`: friction, inertia and damping with std from runs.
+- :func:`estimate` -> :class:`Estimate`: friction, inertia and damping with std from
+  runs (frozen; ``as_dict`` is the JSON); an estimator's learned attribute read
+  before ``fit`` raises :class:`NotFittedError`.
 - :func:`calibrate` -> :class:`CalibrationResult`: estimate, validate, write a file.
 - :func:`recalibrate` -> :class:`RecalibrationResult`: the scheduled job on a folder.
 - :func:`validate` -> :class:`ValidationResult`: closed-loop validation of a file.
@@ -31,6 +33,8 @@ _API: dict[str, str] = {
     "ParameterFile": "calib.model.params",
     "PlantParams": "calib.model.params",
     "estimate": "calib.estimators.api",
+    "Estimate": "calib.estimators.result",
+    "NotFittedError": "calib.estimators.fitted",
     "calibrate": "calib.jobs.calibrate",
     "CalibrationResult": "calib.jobs.calibrate",
     "recalibrate": "calib.jobs.recalibrate",

@@ -22,6 +22,17 @@ def test_every_public_name_resolves():
     assert set(dir(calib)) == set(calib.__all__)
 
 
+def test_the_result_types_are_public():
+    """The types that pass between packages (docs/architecture.md) are in the API."""
+    from calib.estimators.api import estimate
+    from calib.estimators.fitted import NotFittedError
+    from calib.estimators.result import Estimate
+
+    assert estimate.__annotations__["return"] in ("Estimate", Estimate)
+    assert calib.Estimate is Estimate and calib.NotFittedError is NotFittedError
+    assert issubclass(calib.NotFittedError, AttributeError)
+
+
 def test_an_unknown_name_is_an_attribute_error():
     try:
         calib.nope  # noqa: B018
