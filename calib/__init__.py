@@ -8,7 +8,8 @@ so ``import calib`` stays cheap:
   :class:`PlantParams`): the ROS 2 parameter file.
 - :func:`estimate` -> :class:`Estimate`: friction, inertia and damping with std from
   runs (frozen; ``as_dict`` is the JSON); an estimator's learned attribute read
-  before ``fit`` raises :class:`NotFittedError`.
+  before ``fit`` raises :class:`NotFittedError`; :class:`Parameter`: one estimated
+  parameter's unit, bounds, prior std and frozen flag.
 - :func:`calibrate` -> :class:`CalibrationResult`: estimate, validate, write a file.
 - :func:`recalibrate` -> :class:`RecalibrationResult`: the scheduled job on a folder.
 - :func:`validate` -> :class:`ValidationResult`: closed-loop validation of a file.
@@ -35,6 +36,7 @@ _API: dict[str, str] = {
     "estimate": "calib.estimators.api",
     "Estimate": "calib.estimators.result",
     "NotFittedError": "calib.estimators.fitted",
+    "Parameter": "calib.estimators.parameters",
     "calibrate": "calib.jobs.calibrate",
     "CalibrationResult": "calib.jobs.calibrate",
     "recalibrate": "calib.jobs.recalibrate",

@@ -26,11 +26,13 @@ def test_the_result_types_are_public():
     """The types that pass between packages (docs/architecture.md) are in the API."""
     from calib.estimators.api import estimate
     from calib.estimators.fitted import NotFittedError
+    from calib.estimators.parameters import Parameter
     from calib.estimators.result import Estimate
 
     assert estimate.__annotations__["return"] in ("Estimate", Estimate)
     assert calib.Estimate is Estimate and calib.NotFittedError is NotFittedError
     assert issubclass(calib.NotFittedError, AttributeError)
+    assert calib.Parameter is Parameter
 
 
 def test_an_unknown_name_is_an_attribute_error():

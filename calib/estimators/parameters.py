@@ -1,65 +1,95 @@
-"""Estimated parameters: their names, physical bounds and prior uncertainty."""
+"""Estimated parameters: one :class:`Parameter` record each, with its unit, bounds and
+prior uncertainty (as mujoco.sysid keeps a record per parameter).
+
+``PARAMETERS`` is the one table; ``ESTIMATED``, ``BOUNDS``, ``METHOD_BIAS``,
+``MAX_REL_STD`` and ``PRIOR_REL`` are views of it for the estimators.
+"""
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Iterable
+from dataclasses import dataclass
+
 from calib.model.params import ParameterFile
 
-#: the plant keys the estimators may change; geometry (r_*, gamma) is known and fixed
-ESTIMATED: tuple[str, ...] = (
-    "mu_s_alpha", "mu_s_beta", "mu_d_alpha", "mu_d_beta", "epsilon",
-    "J_theta", "J_alpha", "J_beta", "C_theta", "C_alpha", "C_beta",
-)  # fmt: skip
+
+@dataclass(frozen=True)
+class Parameter:
+    """One estimated plant parameter (plant key ``name``, docs/data.md).
+
+    Attributes:
+        name: the plant key.
+        unit: its SI unit (``1``: dimensionless).
+        lower, upper: its physical bounds, in ``unit``.
+        method_bias: the estimate's systematic floor relative to the value
+            (``METHOD_BIAS``, below).
+        prior_rel: the relative prior std where the file gives none (``PRIOR_REL``).
+        max_rel_std: the relative std above which it counts as not identified, where
+            it is stricter than the estimator's own limit (``MAX_REL_STD``); None: the
+            estimator's.
+        value: its value in a given file (NaN in the table: no file).
+        prior_std: its std before the data, in ``unit`` (NaN in the table).
+        frozen: kept at ``value`` by the fit.
+    """
+
+    name: str
+    unit: str
+    lower: float
+    upper: float
+    method_bias: float
+    prior_rel: float = 0.20
+    max_rel_std: float | None = None
+    value: float = float("nan")
+    prior_std: float = float("nan")
+    frozen: bool = False
+
+    @property
+    def bounds(self) -> tuple[float, float]:
+        return (self.lower, self.upper)
 
 
-BOUNDS: dict[str, tuple[float, float]] = {
-    "mu_s_alpha": (0.01, 0.6),
-    "mu_s_beta": (0.01, 0.6),
-    "mu_d_alpha": (0.01, 0.6),
-    "mu_d_beta": (0.01, 0.6),
-    "epsilon": (1e-5, 0.02),
-    "J_theta": (0.0, 1.0),
-    "J_alpha": (0.0, 0.05),
-    "J_beta": (0.0, 0.05),
-    "C_theta": (0.0, 1.0),
-    "C_alpha": (0.0, 0.05),
-    "C_beta": (0.0, 0.05),
-}
-
-#: systematic floor of the LS estimate, relative to the value: the method's own bias
-#: where the estimator's checks (quantization, timing) do not see it (mean error over
-#: 50 seeds of the quantized calibration set, rounded up; benchmarks/RESULTS.md,
-#: "Estimators"): the worm inertias -0.1 %. mu_d and the dampings have none left
-#: over: the timing check covers them. epsilon from the breakaway run-ups
-#: (calib/estimators/runup.py): +3.7 %, so 4 %. The other Stribeck and link terms keep
-#: coarse floors for when they are identified.
+#: systematic floor of the LS estimate (``method_bias``), relative to the value: the
+#: method's own bias where the estimator's checks (quantization, timing) do not see it
+#: (mean error over 50 seeds of the quantized calibration set, rounded up;
+#: benchmarks/RESULTS.md, "Estimators"): the worm inertias -0.1 %. mu_d and the
+#: dampings have none left over: the timing check covers them. epsilon from the
+#: breakaway run-ups (calib/estimators/runup.py): +3.7 %, so 4 %. The other Stribeck
+#: and link terms keep coarse floors for when they are identified.
 #: Added in quadrature to the std, so that a bias the noise model cannot see is not
 #: reported as a significant change.
-METHOD_BIAS: dict[str, float] = {
-    "mu_s_alpha": 0.05,
-    "mu_s_beta": 0.05,
-    "mu_d_alpha": 0.0,
-    "mu_d_beta": 0.0,
-    "epsilon": 0.04,
-    "J_theta": 0.10,
-    "J_alpha": 0.001,
-    "J_beta": 0.001,
-    "C_theta": 0.15,
-    "C_alpha": 0.0,
-    "C_beta": 0.0,
+#:
+#: ``max_rel_std`` of the dampings: a damping enters the controller only as
+#: ``C_T theta_dot``, a few % of the balance: a value known to 25 % (the estimator's
+#: ``max_rel_std``) would replace the file's with noise. At 5 % an identified damping
+#: is within 10 % at 2 std, the accuracy the mismatch matrix asks of it
+#: (benchmarks/RESULTS.md, "Mismatch matrix").
+#:
+#: ``prior_rel``: a value never calibrated (Table 1, a datasheet) is known to about
+#: 20 %; epsilon, the Stribeck speed, only to its order of magnitude (issue 13,
+#: deliverable 3). Geometry (r_*, gamma) is known and fixed: not in the table.
+PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
+    Parameter("mu_s_alpha", "1", 0.01, 0.6, method_bias=0.05),
+    Parameter("mu_s_beta", "1", 0.01, 0.6, method_bias=0.05),
+    Parameter("mu_d_alpha", "1", 0.01, 0.6, method_bias=0.0),
+    Parameter("mu_d_beta", "1", 0.01, 0.6, method_bias=0.0),
+    Parameter("epsilon", "m/s", 1e-5, 0.02, method_bias=0.04, prior_rel=0.50),
+    Parameter("J_theta", "kg m^2", 0.0, 1.0, method_bias=0.10),
+    Parameter("J_alpha", "kg m^2", 0.0, 0.05, method_bias=0.001),
+    Parameter("J_beta", "kg m^2", 0.0, 0.05, method_bias=0.001),
+    Parameter("C_theta", "N m s/rad", 0.0, 1.0, method_bias=0.15),
+    Parameter("C_alpha", "N m s/rad", 0.0, 0.05, method_bias=0.0, max_rel_std=0.05),
+    Parameter("C_beta", "N m s/rad", 0.0, 0.05, method_bias=0.0, max_rel_std=0.05),
+)}  # fmt: skip
+
+#: the plant keys the estimators may change
+ESTIMATED: tuple[str, ...] = tuple(PARAMETERS)
+BOUNDS: dict[str, tuple[float, float]] = {n: p.bounds for n, p in PARAMETERS.items()}
+METHOD_BIAS: dict[str, float] = {n: p.method_bias for n, p in PARAMETERS.items()}
+MAX_REL_STD: dict[str, float] = {
+    n: p.max_rel_std for n, p in PARAMETERS.items() if p.max_rel_std is not None
 }
-
-#: relative std above which these parameters count as not identified (the others use
-#: the estimator's ``max_rel_std``, 0.25). A damping enters the controller only as
-#: ``C_T theta_dot``, a few % of the balance: a value known to 25 % would replace the
-#: file's with noise. At 5 % an identified damping is within 10 % at 2 std, the
-#: accuracy the mismatch matrix asks of it (benchmarks/RESULTS.md, "Mismatch matrix").
-MAX_REL_STD: dict[str, float] = {"C_alpha": 0.05, "C_beta": 0.05}
-
-
-#: relative prior std of a parameter the input file gives no ``calibration.std`` for:
-#: a value never calibrated (Table 1, a datasheet) is known to about 20 %; epsilon,
-#: the Stribeck speed, only to its order of magnitude (issue 13, deliverable 3)
-PRIOR_REL: dict[str, float] = {n: 0.20 for n in ESTIMATED} | {"epsilon": 0.50}
+PRIOR_REL: dict[str, float] = {n: p.prior_rel for n, p in PARAMETERS.items()}
 
 
 def prior_std(param_file: ParameterFile) -> dict[str, float]:
@@ -75,3 +105,13 @@ def prior_std(param_file: ParameterFile) -> dict[str, float]:
         ok = isinstance(s, int | float) and not isinstance(s, bool) and 0 < s < float("inf")
         out[n] = float(s) if ok else PRIOR_REL[n] * abs(float(getattr(param_file.plant, n)))
     return out
+
+
+def parameters(param_file: ParameterFile, frozen: Iterable[str] = ()) -> dict[str, Parameter]:
+    """The ``PARAMETERS`` records with the file's values and prior std (``prior_std``)."""
+    std, held = prior_std(param_file), set(frozen)
+    plant = param_file.plant
+    return {
+        n: dataclasses.replace(p, value=float(getattr(plant, n)), prior_std=s, frozen=n in held)
+        for (n, p), s in zip(PARAMETERS.items(), std.values(), strict=True)
+    }
