@@ -79,9 +79,23 @@ def test_merge_combines_by_inverse_variance_and_appends_the_rest():
     assert m.params["c"] == 2.5 and m.std["c"] == 0.3  # base had none: other's
     assert m.identified == {"a": True, "b": True, "c": True} and m.reasons == {}
     assert m.cov_names == ("a", "b", "c")
-    expected = [[m.std["a"] ** 2, 0.01, 0.0], [0.01, 0.01, 0.0], [0.0, 0.0, 0.09]]
+    # a's covariance with b is base's share of it: (1 - w) 0.01
+    expected = [[m.std["a"] ** 2, 0.002, 0.0], [0.002, 0.01, 0.0], [0.0, 0.0, 0.09]]
     assert np.allclose(m.cov, expected, rtol=0, atol=1e-15)
     assert base.params["a"] == 1.0 and base.cov.shape == (2, 2)  # base not changed
+
+
+def test_merge_of_a_strongly_correlated_parameter_stays_a_covariance():
+    # base's a and b correlate at 0.95; a much tighter other for a: keeping the old
+    # covariance 0.019 beside the combined variance would give a negative determinant
+    base = _est({"a": 1.0, "b": 2.0}, {"a": 0.2, "b": 0.1},
+                np.array([[0.04, 0.019], [0.019, 0.01]]), ("a", "b"))  # fmt: skip
+    other = _est({"a": 1.1}, {"a": 0.05}, np.array([[0.0025]]), ("a",))
+    m = merge(base, other)
+    w = (1 / 0.05**2) / (1 / 0.05**2 + 1 / 0.2**2)
+    assert m.cov[0, 1] == pytest.approx((1 - w) * 0.019) and m.cov[1, 0] == m.cov[0, 1]
+    assert np.linalg.eigvalsh(m.cov).min() > 0
+    assert m.cov[1, 1] == 0.01  # b's own variance is not touched
 
 
 def test_merge_into_nothing_is_the_other():

@@ -379,7 +379,7 @@ class LeastSquaresEstimator(Fitted):
                 # the Stribeck excess now rests on a prior: keep only samples where it
                 # is below 0.5 % of mu_s - mu_d, so a wrong prior cannot leak into
                 # epsilon or the dampings
-                for other in STRIBECK - {n}:
+                for other in sorted(STRIBECK - {n}):  # a set: fixed order for the reasons
                     if other not in frozen:
                         frozen.add(other)
                         self.reasons_[other] = (

@@ -113,16 +113,18 @@ def merge(base: Estimate, other: Estimate) -> Estimate:
       std. ``n`` is then identified and loses its reason.
     - covariance: ``other``'s block over the parameters new to ``base.cov_names`` is
       appended, uncorrelated with ``base``'s (separate data); a combined parameter's
-      diagonal entry becomes its combined variance, its covariances with ``base``'s
-      other parameters are kept as they were. A parameter without an entry in
-      ``other.cov`` gets none.
+      diagonal entry becomes its combined variance and its covariances with
+      ``base``'s other parameters are scaled by ``base``'s weight ``1 - w`` (the
+      combined value is ``w other + (1 - w) base``, and ``other`` is independent of
+      them), so the covariance stays positive semi-definite. A parameter without an
+      entry in ``other.cov`` gets none.
 
     ``other``'s reasons for parameters still not identified are added where ``base``
     gives none; ``base``'s diagnostics come first, then ``other``'s.
     """
     params, std = dict(base.params), dict(base.std)
     identified, reasons = dict(base.identified), dict(base.reasons)
-    combined: dict[str, float] = {}  # name -> combined variance
+    combined: dict[str, tuple[float, float]] = {}  # name -> (combined variance, 1 - w)
     for n, ok in other.identified.items():
         if not ok:
             continue
@@ -131,7 +133,7 @@ def merge(base: Estimate, other: Estimate) -> Estimate:
             vl, sl = params[n], std[n]
             w = (1 / sb**2) / (1 / sb**2 + 1 / sl**2)
             value, sd = w * vb + (1 - w) * vl, float(np.sqrt(1 / (1 / sb**2 + 1 / sl**2)))
-            combined[n] = sd**2
+            combined[n] = (sd**2, 1 - w)
         else:
             value, sd = vb, sb
         params[n], std[n], identified[n] = float(value), sd, True
@@ -147,7 +149,7 @@ def merge(base: Estimate, other: Estimate) -> Estimate:
 
 
 def _merged_cov(
-    base: Estimate, other: Estimate, combined: Mapping[str, float]
+    base: Estimate, other: Estimate, combined: Mapping[str, tuple[float, float]]
 ) -> tuple[NDArray[np.float64] | None, list[str]]:
     """``merge``'s covariance: ``base``'s, ``other``'s new block appended, combined diagonals."""
     names = list(base.cov_names)
@@ -167,7 +169,11 @@ def _merged_cov(
             k = len(names)
             cov[k : k + len(new), k : k + len(new)] = other.cov[np.ix_(new, new)]
     names += new_names + extra
-    for n, var in combined.items():
+    n_base = len(base.cov_names)
+    for n, (var, keep) in combined.items():
         k = names.index(n)
+        if k < n_base:  # its covariances with base's parameters: base's share of it
+            cov[k, :n_base] *= keep
+            cov[:n_base, k] *= keep
         cov[k, k] = var
     return cov, names
