@@ -85,6 +85,21 @@ def test_new_database_has_the_schema_version_and_all_tables(tmp_path):
         assert c.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
 
 
+def test_a_schema_1_database_gains_the_records_table_and_keeps_its_jobs(db):
+    """Schema 2 keeps each job's calibration record (what its report draws)."""
+    with closing(sqlite3.connect(db)) as c:
+        c.execute("DROP TABLE records")
+        c.execute("PRAGMA user_version = 1")
+    with History(db) as h:
+        jobs = h.jobs()
+        assert jobs and h.record_json() is None
+        h.save_record(jobs[-1]["id"], '{"version": 1}')
+        assert h.record_json() == (jobs[-1]["id"], '{"version": 1}')
+        assert h.record_json(jobs[0]["id"]) is None  # the first job kept none
+    with closing(sqlite3.connect(db)) as c:
+        assert c.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION == 2
+
+
 def test_a_newer_schema_is_refused_with_one_line(db):
     with closing(sqlite3.connect(db)) as c:
         c.execute(f"PRAGMA user_version = {SCHEMA_VERSION + 1}")

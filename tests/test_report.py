@@ -35,6 +35,8 @@ from calib.report import (
     ReportInputError,
     build_report,
     fmt,
+    report_of_history,
+    to_html,
     write_calibration_report,
     write_report,
 )
@@ -262,6 +264,56 @@ def test_calibration_reports_from_calibrate_and_recalibrate(work):
         (work["hist"] / "report.html").read_text(), expect_absent=("backlash", "static")
     )
     assert "Jobs in" in page.sections["history"]["text"]
+
+
+STAMP = re.compile(r"created \d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ")
+
+
+def test_a_report_from_the_history_alone_is_the_jobs_report(work, tmp_path):
+    """The job keeps its calibration record: next month, from the database alone (no log
+    on disk, the database moved), the report is the job's, but for when it was made."""
+    hist = work["hist"]
+    db = tmp_path / "archived.sqlite"
+    shutil.copy(work["db"], db)
+    away = tmp_path / "logs-gone"
+    shutil.move(hist / "logs", away)
+    try:
+        html = to_html(report_of_history(db))
+    finally:
+        shutil.move(away, hist / "logs")
+    job = (hist / "report.html").read_text()
+    assert STAMP.search(job) and STAMP.search(html)
+    assert STAMP.sub("created -", html) == STAMP.sub("created -", job)
+    with pytest.raises(ReportInputError, match="no calibration record kept for job 99"):
+        report_of_history(db, 99)
+
+
+def test_the_report_package_computes_nothing():
+    """calib.report reads records: no jobs, no estimator internals, no simulation."""
+    root = Path(__file__).resolve().parents[1] / "calib" / "report"
+    for f in root.rglob("*.py"):
+        text = f.read_text()
+        for bad in (
+            "calib.jobs",
+            "._prepare",
+            "._sigma",
+            "calib.sim",
+            "DriftEKF",
+            "least_squares(",
+            "calib.measure",
+            "replay_traces",
+            "compare(",
+        ):
+            assert bad not in text, f"{f.name}: {bad}"
+
+
+def test_the_summary_states_the_whiteness_and_the_slow_friction(full):
+    r = full["report"]
+    w = r.summary["whiteness"]
+    assert w["text"].startswith("residuals ") and "99 % band" in w["text"]
+    assert "Whiteness: residuals" in parse(full["html"]).sections["summary"]["text"]
+    sec = r.section("stribeck")
+    assert all("slow_points" in sec.numbers[w] for w in WORN_TRUTH)
 
 
 def test_no_address_of_any_kind_in_the_html(full):

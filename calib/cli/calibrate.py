@@ -121,7 +121,7 @@ def calibrate_command(
     try:
         with progress_bar(quiet) as bar:
             r = calibrate(logs, out, params, map, estimator, backlash, static, draws, seed,
-                          force, bar, node=node)  # fmt: skip
+                          force, bar, node=node, keep_record=report is not None)  # fmt: skip
     except CalibrationInputError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(EXIT_BAD_INPUT) from None

@@ -69,6 +69,8 @@ class CalibrationResult:
     message: str = ""
     logs: list[str] = field(default_factory=list)
     identified: list[str] = field(default_factory=list)
+    #: what its report draws (calib.record.CalibrationRecord), when asked for (keep_record)
+    record: Any = None
 
     @property
     def passed(self) -> bool:
@@ -331,9 +333,11 @@ def calibrate(logs: Sequence[str | Path], out: str | Path,
               estimator: str = "ls", backlash_log: str | Path | None = None,
               static_log: str | Path | None = None, draws: int = 20, seed: int = 0,
               force: bool = False, progress: Progress | None = None,
-              now: datetime | None = None,
-              node: str | None = None) -> CalibrationResult:  # fmt: skip
+              now: datetime | None = None, node: str | None = None,
+              keep_record: bool = False) -> CalibrationResult:  # fmt: skip
     """Calibrate from ``logs`` starting at the parameter file ``params``; write ``out``.
+
+    ``keep_record``: also make the calibration record its report draws (``record``).
 
     ``node``: the node of ``params`` to read (by name, in any namespace; needed when
     the file holds several) and the key ``out`` is written under; default: the
@@ -366,7 +370,12 @@ def calibrate(logs: Sequence[str | Path], out: str | Path,
     step("estimating")
     result = propose(runs, paths, current, estimator, measurements)
     result.estimates["estimator"] = estimator
-    if result.status == "nothing_identified":
-        return result
-    validate_proposal(result, runs, paths, params, draws, seed, progress, now)
-    return write_proposal(result, out, force)
+    if result.status != "nothing_identified":
+        validate_proposal(result, runs, paths, params, draws, seed, progress, now)
+        result = write_proposal(result, out, force)
+    if keep_record:
+        from calib.evidence import record_of_calibration
+
+        step("recording the evidence")
+        result.record = record_of_calibration(result, runs, mp)
+    return result

@@ -24,8 +24,9 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 #: ``PRAGMA application_id`` of this tool's databases ("DWC1"): another
 #: application's SQLite file is refused, never taken over
 APPLICATION_ID = 0x44574331
@@ -90,6 +91,13 @@ _MIGRATIONS = {
         path TEXT NOT NULL,
         sha256 TEXT NOT NULL,
         content TEXT NOT NULL
+    );
+    """,
+    # the calibration record of a job (calib/record.py, JSON): what its report draws
+    2: """
+    CREATE TABLE records (
+        job_id INTEGER PRIMARY KEY REFERENCES jobs(id),
+        record TEXT NOT NULL
     );
     """,
 }
@@ -351,3 +359,56 @@ class History:
                  for f in job.param_files],
             )  # fmt: skip
         return jid
+
+    def save_record(self, job_id: int, record_json: str) -> None:
+        """Keep a job's calibration record (calib.record.CalibrationRecord.to_json)."""
+        with self.transaction() as c:
+            c.execute("INSERT OR REPLACE INTO records (job_id, record) VALUES (?, ?)",
+                      (job_id, record_json))  # fmt: skip
+
+    def record_json(self, job_id: int | None = None) -> tuple[int, str] | None:
+        """(job id, record JSON) of ``job_id``, or of the latest job with one; None: none."""
+        q = "SELECT job_id, record FROM records"
+        args: tuple[int, ...] = ()
+        if job_id is not None:
+            q, args = q + " WHERE job_id = ?", (job_id,)
+        row = self.conn.execute(q + " ORDER BY job_id DESC LIMIT 1", args).fetchone()
+        return None if row is None else (int(row[0]), str(row[1]))
+
+
+def read_only(db: Path, until_job: int | None = None) -> dict[str, Any]:
+    """Jobs, batch estimates and trajectories of ``db`` (up to ``until_job``), read only.
+
+    Raises HistoryError: no such file, not a history database, a newer schema.
+    """
+    if not db.is_file():
+        raise HistoryError(f"{db}: no such history database")
+    uri = f"file:{quote(str(db.resolve()))}?mode=ro"
+    try:
+        conn = sqlite3.connect(uri, uri=True)
+    except sqlite3.Error as exc:
+        raise HistoryError(f"{db}: cannot open the history database ({exc})") from None
+    try:
+        version = conn.execute("PRAGMA user_version").fetchone()[0]
+        if version == 0:
+            raise HistoryError(f"{db}: not a history database (no schema)")
+        if version > SCHEMA_VERSION:
+            raise HistoryError(
+                f"{db}: schema version {version} is newer than this tool's "
+                f"{SCHEMA_VERSION}; upgrade dualworm-calib"
+            )
+        h = History(db)
+        h.db = conn
+        rows = {"jobs": h.jobs(), "estimates": h.estimates(scope="batch"),
+                "trajectories": h.trajectories()}  # fmt: skip
+        if version >= 2:
+            got = h.record_json(until_job)
+            rows["record"] = None if got is None else {"job_id": got[0], "json": got[1]}
+        if until_job is not None:
+            rows = {k: [r for r in v if r.get("job_id", r.get("id")) <= until_job]
+                    if isinstance(v, list) else v for k, v in rows.items()}  # fmt: skip
+        return rows
+    except sqlite3.DatabaseError as exc:
+        raise HistoryError(f"{db}: not a usable history database ({exc})") from None
+    finally:
+        conn.close()

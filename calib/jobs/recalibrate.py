@@ -182,6 +182,7 @@ def _stamp(t: datetime) -> str:
 
 def _job(logs_dir, params, db, mapping, min_change, tracking_threshold, estimator, draws,
          seed, progress, clock, node=None) -> RecalibrationResult:  # fmt: skip
+    from calib.evidence import keep_record
     from calib.jobs.history import HistoryError
 
     started = _stamp(clock())
@@ -336,6 +337,7 @@ def _job(logs_dir, params, db, mapping, min_change, tracking_threshold, estimato
             )
             jid = record("validation_failed", reason, EXIT_VALIDATION_FAILED, log_rows,
                          estimates, trajectories, vdict, [])  # fmt: skip
+            keep_record(history, db, jid, prop, runs, mp, seed)
             return RecalibrationResult(EXIT_VALIDATION_FAILED, "validation_failed", reason + note,
                                        new_names, skipped, moved, prop, jid)  # fmt: skip
         write_proposal(prop, params)
@@ -347,6 +349,7 @@ def _job(logs_dir, params, db, mapping, min_change, tracking_threshold, estimato
         ]  # fmt: skip
         reason = "updated (" + "; ".join(why) + ")"
         jid = record("updated", reason, EXIT_OK, log_rows, estimates, trajectories, vdict, files)
+        keep_record(history, db, jid, prop, runs, mp, seed)
         return RecalibrationResult(EXIT_OK, "updated", reason + note, new_names, skipped, moved,
                                    prop, jid, None if prop.previous_copy is None
                                    else str(prop.previous_copy))  # fmt: skip

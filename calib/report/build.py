@@ -1,219 +1,103 @@
-"""Collect a report: :func:`build_report`, :func:`write_calibration_report`.
+"""Make a report: :func:`report_of_record` draws a calibration record, nothing else.
 
-Two entry points share every section builder (calib/report/sections.py):
+The record (calib/record.py) holds every number and series a section shows; it is
+made where the calibration is (calib.evidence, called by ``calibrate`` and
+``recalibrate``) and kept in the history database with the job, so a report
+made later from the history is the same report. Entry points:
 
+- :func:`report_of_record`: the report of a record (pure: the same record, the same
+  report, but for the generation time);
 - :func:`build_report`: a parameter file on its own (``calib report``), with,
   optionally, the file it replaces, motion logs, the history database and the
-  backlash and static test logs. The file's ``calibration`` section supplies the
-  std, what was updated, the reasons and the recorded validation; the logs are
-  evaluated under the file (nothing is re-estimated).
-- :func:`write_calibration_report`: what ``calib calibrate`` / ``recalibrate``
-  just decided (a :class:`~calib.jobs.calibrate.CalibrationResult`); its logs are
-  read again for the plots.
+  test logs: its record is made from those first (nothing is re-estimated: the
+  file's ``calibration`` section supplies the std, what was updated, the reasons
+  and the recorded validation; the logs are evaluated under the file);
+- :func:`report_of_calibration` / :func:`write_calibration_report`: what
+  ``calib calibrate`` / ``recalibrate`` decided: its record, as the job made it.
 
 Bad input raises :class:`~calib.report.model.ReportInputError` (one line, file
 first). A section whose data is absent is kept as a one-line note; a section
-that fails to build is kept as a note too, and the failure is a warning.
+that fails to draw is kept as a note too, and the failure is a warning.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from calib import __version__
-from calib.io.errors import LogError
-from calib.io.load import load_runs
-from calib.io.mapping import Mapping, load_mapping
-from calib.io.run import Run
-from calib.model.params import ParameterFile
-from calib.report import sections as sec
-from calib.report.inputs import (
-    MOTION_CHANNELS,
-    Inputs,
-    expand_logs,
-    load_pf,
-    measure_test,
-    parameter_rows,
-    read_history,
-    record,
-    reread_test,
-    summary,
-)
+from calib.record import CalibrationRecord
+from calib.report.inputs import parameter_rows, summary
 from calib.report.model import TITLES, Report, ReportInputError, absent
+from calib.report.sections import BUILDERS, View
 
 if TYPE_CHECKING:
-    from calib.jobs.calibrate import CalibrationResult
+    from calib.model.params import ParameterFile
 
 
-# ---------------------------------------------------------------------- assembly
-def _assemble(inp: Inputs, now: datetime | None) -> Report:
-    rec = record(inp)
-    rows = parameter_rows(inp, rec)
-    fit: sec.EquationFit | str | None = None
-    if inp.runs:
-        old = inp.previous.plant if inp.previous is not None else None
-        fit = sec.equation_fit(inp.runs, inp.new.plant, old)
-    builders = [
-        ("model-fit", lambda: sec.model_fit_section(inp, fit)),
-        ("residuals", lambda: sec.residual_section(inp, fit)),
-        ("data-gate", lambda: sec.data_gate_section(inp)),
-        ("stribeck", lambda: sec.stribeck_section(inp, fit)),
-        ("ekf", lambda: sec.ekf_section(inp)),
-        ("backlash", lambda: sec.backlash_section(inp)),
-        ("static", lambda: sec.static_section(inp)),
-        ("validation", lambda: sec.validation_section(inp, rec)),
-        ("history", lambda: sec.history_section(inp)),
-    ]
+def report_of_record(record: CalibrationRecord, now: datetime | None = None) -> Report:
+    """The report of ``record`` (see the module docstring)."""
+    v = View(record)
+    rows = parameter_rows(v)
     sections = []
-    for sid, build in builders:
+    for sid, build in BUILDERS:
         try:
-            sections.append(build())
+            sections.append(build(v))
         except ReportInputError:
             raise
         except Exception as exc:  # a report must not die on one plot: say so, in the open
             why = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
-            inp.warnings.append(f"section {TITLES[sid]!r} could not be built ({why})")
+            v.warnings.append(f"section {TITLES[sid]!r} could not be built ({why})")
             sections.append(absent(sid, f"This section could not be built ({why})."))
-    summ = summary(inp, rec, rows)
+    summ = summary(v, rows)
     stamp = (now or datetime.now(UTC)).strftime("%Y-%m-%dT%H:%M:%SZ")
-    cal = inp.new.calibration or {}
-    inputs = {
-        "params": inp.new_path,
-        "previous": inp.previous_path,
-        "logs": inp.log_paths,
-        "logs_sha256": [r.sha256 for r in inp.runs],
-        "skipped": inp.skipped,
-        "db": None if inp.db is None else str(inp.db),
-        "backlash": None if inp.backlash is None else inp.backlash.log,
-        "static": None if inp.static is None else inp.static.log,
-        "calibration_created": cal.get("created"),
-        "estimator": cal.get("estimator"),
-    }
-    name = Path(inp.new_path).name if inp.new_path else "candidate parameter file"
-    return Report(f"Calibration report: {name}", stamp, __version__, inputs, summ, rows, sections)
+    name = Path(record.new_path).name if record.new_path else "candidate parameter file"
+    return Report(f"Calibration report: {name}", stamp, __version__, dict(record.inputs), summ,
+                  rows, sections)  # fmt: skip
 
 
-def build_report(
-    params: str | Path | ParameterFile,
-    previous: str | Path | ParameterFile | None = None,
-    logs: Sequence[str | Path] = (),
-    db: str | Path | None = None,
-    backlash: str | Path | None = None,
-    static: str | Path | None = None,
-    mapping: str | Path | Mapping | None = None,
-    *,
-    calibration: CalibrationResult | None = None,
-    runs: Sequence[Run] | None = None,
-    seed: int = 0,
-    now: datetime | None = None,
-) -> Report:
+def build_report(params: str | Path | ParameterFile, *args, now: datetime | None = None,
+                 **kw) -> Report:  # fmt: skip
     """The report of the parameter file ``params`` (see the module docstring).
 
-    Args:
-        params: the new parameter file (path or loaded).
-        previous: the file it replaces, for the previous values and the comparisons.
-        logs: motion logs (files, rosbag2 folders, or folders searched recursively)
-            evaluated under the new file; bad ones are skipped with a warning.
-        db: the recalibration job's history database (read only).
-        backlash, static: test logs, measured with calib.measure.
-        mapping: mapping file for every log.
-        calibration: what calibrate just decided (replaces the file's record).
-        runs: already loaded motion logs (instead of ``logs``).
-        seed: seeds the report's closed-loop simulations.
+    The arguments are :func:`calib.evidence.record_from_files`': ``previous`` (the file
+    it replaces), ``logs`` (files, rosbag2 folders, or folders searched recursively;
+    bad ones skipped with a warning), ``db`` (the history database, read only),
+    ``backlash``, ``static`` (test logs), ``mapping``, and by keyword ``runs`` (already
+    loaded logs) and ``seed`` (of the closed-loop simulations).
 
     Raises:
         ReportInputError: a bad parameter file, mapping, database or test log, or
             logs of which none could be read.
     """
-    new, new_path = load_pf(params)
-    prev, prev_path = load_pf(previous)
-    assert new is not None
-    try:
-        mp = mapping if isinstance(mapping, Mapping) else load_mapping(mapping)
-    except LogError as exc:
-        raise ReportInputError(str(exc)) from None
-    paths = expand_logs(logs)
-    loaded_runs, skipped = list(runs or []), []
-    if paths:
-        loaded = load_runs(paths, mp)
-        errors = [str(e) for e in loaded.skipped]
-        for run in loaded.runs:
-            missing = [c for c in MOTION_CHANNELS if c not in run.data]
-            if not missing:
-                loaded_runs.append(run)
-                continue
-            why = "missing channel: a motion log needs " + ", ".join(MOTION_CHANNELS)
-            errors.append(str(LogError(run.source or "<run>", ", ".join(missing), why)))
-        if not loaded_runs:
-            raise ReportInputError(errors[0])
-        skipped = errors
-    db_path = None if db is None else Path(db)
-    if db_path is not None:
-        read_history(db_path)  # fail early, before any work, on a bad database
-    inp = Inputs(
-        new,
-        new_path,
-        prev,
-        prev_path,
-        loaded_runs,
-        [str(p) for p in paths] or [str(r.source) for r in loaded_runs if r.source],
-        skipped,
-        db_path,
-        None if backlash is None else measure_test("backlash", backlash, mp, new.plant),
-        None if static is None else measure_test("static", static, mp, new.plant),
-        calibration,
-        seed=seed,
-    )
-    return _assemble(inp, now)
+    from calib.evidence import record_from_files
+
+    return report_of_record(record_from_files(params, *args, **kw), now)
 
 
-def report_of_calibration(
-    result: CalibrationResult,
-    db: str | Path | None = None,
-    mapping: str | Path | Mapping | None = None,
-    runs: Sequence[Run] | None = None,
-    seed: int = 0,
-    now: datetime | None = None,
-) -> Report:
-    """The report of what calibrate / recalibrate decided (its logs read again for plots)."""
-    try:
-        mp = mapping if isinstance(mapping, Mapping) else load_mapping(mapping)
-    except LogError as exc:
-        raise ReportInputError(str(exc)) from None
-    warnings = []
-    if runs is None:
-        loaded = load_runs(result.logs, mp)
-        runs = loaded.runs
-        warnings += [f"log not read again for the plots: {e}" for e in loaded.skipped]
-    db_path = None if db is None else Path(db)
-    if db_path is not None:
-        read_history(db_path)
-    meas = result.measurements or {}
-    out = result.out if result.out is not None else None
-    inp = Inputs(
-        result.candidate,
-        None if out is None else str(out),
-        result.current,
-        str((result.candidate.calibration or {}).get("previous_params") or "") or None,
-        list(runs),
-        list(result.logs),
-        [],
-        db_path,
-        reread_test("backlash", meas["backlash"], mp) if "backlash" in meas else None,
-        reread_test("static", meas["static"], mp) if "static" in meas else None,
-        result,
-        warnings,
-        seed,
-    )
-    return _assemble(inp, now)
+def report_of_history(db: str | Path, job_id: int | None = None,
+                      now: datetime | None = None) -> Report:  # fmt: skip
+    """The report of job ``job_id`` (default: the latest with a record) from ``db`` alone."""
+    from calib.evidence import record_from_history
+
+    return report_of_record(record_from_history(db, job_id), now)
 
 
-def write_calibration_report(
-    result: CalibrationResult, path: str | Path, db: str | Path | None = None
-) -> Path:
+def report_of_calibration(result, db: str | Path | None = None, now: datetime | None = None,
+                          **kw) -> Report:  # fmt: skip
+    """The report of what calibrate / recalibrate decided: the record the job made
+    (``result.record``); a result without one gets it made now (its logs read again)."""
+    rec = getattr(result, "record", None)
+    if rec is None:
+        from calib.evidence import read_history, record_of_calibration
+
+        hist = None if db is None else read_history(Path(db))
+        rec = record_of_calibration(result, history=hist, **kw)
+    return report_of_record(rec, now)
+
+
+def write_calibration_report(result, path: str | Path, db: str | Path | None = None) -> Path:
     """Write the report of ``result`` to ``path`` (format from the extension; html by default)."""
     from calib.report.render import write_report
 

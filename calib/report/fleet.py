@@ -10,13 +10,25 @@ import html
 from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 from calib.atomic import atomic_write_text
 from calib.report.render import CSS
 
-if TYPE_CHECKING:
-    from calib.jobs.fleet import JointOutcome
+
+class JointOutcome(Protocol):
+    """What the page shows of a joint's job (the fleet job's JointOutcome has it)."""
+
+    id: str
+    decision: str
+    exit_code: int
+    max_change_std: float | None
+    updated: Sequence[str]
+    wall_s: float
+    report: str | None
+    reason: str
+    attention: bool
+
 
 #: decisions that need someone's attention, marked in red (exit code != 0)
 _OK = {"nothing_to_do", "no_change", "updated"}

@@ -1,39 +1,22 @@
-"""A report's inputs and what the calibration decided per parameter.
+"""The parameter table and the summary, from what a record says was decided.
 
-:class:`Inputs` gathers the files (loaded and checked), :func:`record` reads what
-was decided (from a CalibrationResult, or the file's ``calibration`` section),
-:func:`parameter_rows` and :func:`summary` turn that into the table and the
-summary. The history database is only ever read (:func:`read_history`).
+:func:`parameter_rows` and :func:`summary` turn a record's
+:class:`~calib.record.Decision` into the table and the summary.
 """
 
 from __future__ import annotations
 
-import sqlite3
-from collections.abc import Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
-from urllib.parse import quote
 
-from calib.io import read_run
-from calib.io.errors import LogError
-from calib.io.mapping import Mapping
-from calib.io.run import Run
-from calib.model.params import (
-    PLANT_KEYS,
-    ParameterFile,
-    ParameterFileError,
-    PlantParams,
-    load_params,
-)
-from calib.report.model import ReportInputError, fmt, fmt_interval
+from calib.model.params import PLANT_KEYS
+from calib.record import MEASURED, Decision
+from calib.report.model import fmt, fmt_interval
 
 if TYPE_CHECKING:
-    from calib.jobs.calibrate import CalibrationResult
+    from calib.report.sections.view import View
 
 Z95 = 1.959963984540054  # two-sided 95 % point of the standard normal
 GEOMETRY = ("r_theta", "r_alpha", "r_beta", "gamma")
-MEASURED = ("backlash", "end_float_compliance", "link_compliance")
 UNITS = {
     "J_theta": "kg m²",
     "J_alpha": "kg m²",
@@ -56,136 +39,9 @@ UNITS = {
 }
 #: docs/model.md / the paper's Table 3: force (N), tip deflection total, end-float, link (m)
 TABLE3 = ((10.0, 0.36e-3, 0.16e-3, 0.20e-3), (20.0, 0.74e-3, 0.32e-3, 0.42e-3))
-MOTION_CHANNELS = ("theta", "tau_u", "tau_m_alpha")
 
 
-# ---------------------------------------------------------------------- inputs
-@dataclass
-class Measured:
-    """A test log's measurement (``as_dict`` of calib.measure) and, if readable, its run."""
-
-    result: dict[str, Any]
-    run: Run | None
-    log: str
-    why_no_run: str = ""
-
-
-@dataclass
-class Inputs:
-    new: ParameterFile
-    new_path: str | None
-    previous: ParameterFile | None
-    previous_path: str | None
-    runs: list[Run]
-    log_paths: list[str]
-    skipped: list[str]
-    db: Path | None
-    backlash: Measured | None
-    static: Measured | None
-    calibration: CalibrationResult | None = None
-    warnings: list[str] = field(default_factory=list)
-    seed: int = 0
-
-
-def load_pf(p: str | Path | ParameterFile | None) -> tuple[ParameterFile | None, str | None]:
-    if p is None or isinstance(p, ParameterFile):
-        return p, None
-    try:
-        return load_params(p, node=None), str(p)
-    except ParameterFileError as exc:
-        raise ReportInputError(str(exc)) from None
-
-
-def expand_logs(paths: Sequence[str | Path]) -> list[Path]:
-    """Log paths; a folder stands for the logs in it (searched recursively, as recalibrate)."""
-    from calib.jobs.recalibrate import find_logs
-
-    out: list[Path] = []
-    for p in map(Path, paths):
-        is_bag = p.is_dir() and (p / "metadata.yaml").exists()
-        if p.is_dir() and not is_bag:
-            found = find_logs(p)
-            if not found:
-                raise ReportInputError(f"{p}: no logs (.csv, .csv.gz, .mcap) in this folder")
-            out += found
-        else:
-            out.append(p)
-    return out
-
-
-def measure_test(kind: str, path: str | Path, mapping: Mapping, plant: PlantParams) -> Measured:
-    """Read a backlash or static test log and measure it (calib.measure)."""
-    try:
-        run = read_run(path, mapping)
-    except LogError as exc:
-        raise ReportInputError(str(exc)) from None
-    try:
-        if kind == "backlash":
-            from calib.measure.backlash import measure_backlash
-
-            res = measure_backlash(run, plant).as_dict()
-        else:
-            from calib.measure.static import measure_static
-
-            res = measure_static(run).as_dict()
-    except ImportError as exc:
-        raise ReportInputError(f"{path}: file: calib.measure is not available ({exc})") from None
-    except LogError as exc:
-        raise ReportInputError(str(exc)) from None
-    return Measured(res, run, str(path))
-
-
-def reread_test(kind: str, m_dict: dict[str, Any], mapping: Mapping) -> Measured:
-    """A calibration's measurement, with its test log read again for the plot."""
-    log = str(m_dict.get("log", ""))
-    try:
-        run = read_run(log, mapping)
-        return Measured(m_dict, run, log)
-    except LogError as exc:
-        return Measured(m_dict, None, log, f"the {kind} log could not be read again: {exc}")
-
-
-# ---------------------------------------------------------------------- record
-@dataclass
-class Record:
-    """What the calibration decided per parameter, and its validation."""
-
-    std: dict[str, float]
-    updated: list[str]
-    reasons: dict[str, str]
-    identified: set[str]
-    validation: dict[str, Any] | None
-    validation_source: str
-    status: str | None = None
-    message: str = ""
-
-
-def record(inp: Inputs) -> Record:
-    r = inp.calibration
-    if r is not None:
-        ident = set(r.identified) | {k for k in MEASURED if k in r.std or k in r.updated}
-        v = r.validation.as_dict() if r.validation is not None else None
-        return Record(
-            dict(r.std),
-            list(r.updated),
-            dict(r.reasons),
-            ident,
-            v,
-            "this calibration",
-            r.status,
-            r.message,
-        )
-    cal = inp.new.calibration or {}
-    std = {k: float(v) for k, v in (cal.get("std") or {}).items() if v is not None}
-    updated = [str(x) for x in (cal.get("updated") or [])]
-    reasons = {str(k): str(v) for k, v in (cal.get("not_identified") or {}).items()}
-    ident = set(std) | {n for n in updated if n not in reasons}
-    v = cal.get("validation")
-    src = f"recorded in {inp.new_path}" if inp.new_path else "recorded in the parameter file"
-    return Record(std, updated, reasons, ident, v if isinstance(v, dict) else None, src)
-
-
-def _status(n: str, rec: Record) -> tuple[str, str | None]:
+def _status(n: str, rec: Decision) -> tuple[str, str | None]:
     if n in GEOMETRY:
         return "fixed", "geometry, not estimated"
     if n in MEASURED:
@@ -201,8 +57,9 @@ def _status(n: str, rec: Record) -> tuple[str, str | None]:
     return "no record", "not in the file's calibration record"
 
 
-def parameter_rows(inp: Inputs, rec: Record) -> list[dict[str, Any]]:
+def parameter_rows(inp: View) -> list[dict[str, Any]]:
     """The parameter table, one dict per plant key (raw numbers: the JSON)."""
+    rec = inp.decision
     rows = []
     for n in PLANT_KEYS:
         v = float(getattr(inp.new.plant, n))
@@ -247,6 +104,17 @@ def parameter_cells(row: dict[str, Any]) -> list[str]:
 
 
 # ---------------------------------------------------------------------- summary
+def whiteness(res: dict) -> str:
+    """One sentence: are the residuals white (their autocorrelation inside the 99 % band)?"""
+    outside = res["acf_fraction_outside_band"]
+    verdict = "white" if outside <= 0.05 else "not white"
+    return (
+        f"residuals {verdict}: {100 * outside:.0f} % of the autocorrelation lags (1 to "
+        f"{len(res['residual_acf']) - 1}) fall outside the 99 % band ±{res['band_99']:.3f} "
+        f"({res['samples']} samples)"
+    )
+
+
 def verdict(v: dict[str, Any] | None, source: str) -> dict[str, Any]:
     if v is None:
         return {"recorded": False, "text": "no closed-loop validation recorded"}
@@ -284,7 +152,8 @@ def verdict(v: dict[str, Any] | None, source: str) -> dict[str, Any]:
     }
 
 
-def summary(inp: Inputs, rec: Record, rows: list[dict[str, Any]]) -> dict[str, Any]:
+def summary(inp: View, rows: list[dict[str, Any]]) -> dict[str, Any]:
+    rec = inp.decision
     by = {r["name"]: r for r in rows}
     changed = []
     for n in rec.updated:
@@ -306,13 +175,13 @@ def summary(inp: Inputs, rec: Record, rows: list[dict[str, Any]]) -> dict[str, A
     warnings: list[str] = []
     for n, why in rec.reasons.items():
         warnings.append(f"{n} not identified: {why}")
-    for s in inp.skipped:
+    for s in inp.rec.inputs.get("skipped") or []:
         warnings.append(f"log skipped: {s}")
-    for kind, meas in (("backlash", inp.backlash), ("static", inp.static)):
-        if meas is not None:
-            warnings += [f"{kind} test: {x}" for x in meas.result.get("notes") or []]
-            if meas.why_no_run:
-                warnings.append(meas.why_no_run)
+    for kind, meas in (("backlash", inp.rec.backlash), ("static", inp.rec.static)):
+        if isinstance(meas, dict):
+            warnings += [f"{kind} test: {x}" for x in meas["result"].get("notes") or []]
+            if meas.get("why_no_run"):
+                warnings.append(meas["why_no_run"])
     if not (inp.new.calibration or rec.updated or rec.std):
         warnings.append("the parameter file has no calibration record")
     if inp.previous is None:
@@ -323,43 +192,18 @@ def summary(inp: Inputs, rec: Record, rows: list[dict[str, Any]]) -> dict[str, A
     vd = verdict(rec.validation, rec.validation_source)
     if vd.get("recorded") and not vd["passed"]:
         warnings.insert(0, "closed-loop validation FAILED: " + "; ".join(vd["violations"][:3]))
-    return {
+    out = {
         "status": rec.status,
         "message": rec.message,
         "changed": changed,
         "verdict": vd,
         "warnings": warnings,
     }
-
-
-def read_history(db: Path) -> dict[str, list[dict[str, Any]]]:
-    """Jobs, batch estimates and trajectories, read only (the report never writes the DB)."""
-    from calib.jobs.history import SCHEMA_VERSION, History
-
-    if not db.is_file():
-        raise ReportInputError(f"{db}: no such history database")
-    uri = f"file:{quote(str(db.resolve()))}?mode=ro"
-    try:
-        conn = sqlite3.connect(uri, uri=True)
-    except sqlite3.Error as exc:
-        raise ReportInputError(f"{db}: cannot open the history database ({exc})") from None
-    try:
-        version = conn.execute("PRAGMA user_version").fetchone()[0]
-        if version == 0:
-            raise ReportInputError(f"{db}: not a history database (no schema)")
-        if version > SCHEMA_VERSION:
-            raise ReportInputError(
-                f"{db}: schema version {version} is newer than this tool's "
-                f"{SCHEMA_VERSION}; upgrade dualworm-calib"
-            )
-        h = History(db)
-        h.db = conn
-        return {
-            "jobs": h.jobs(),
-            "estimates": h.estimates(scope="batch"),
-            "trajectories": h.trajectories(),
+    res = inp.rec.residuals
+    if isinstance(res, dict):
+        out["whiteness"] = {
+            "text": whiteness(res),
+            "acf_fraction_outside_band": res["acf_fraction_outside_band"],
+            "band_99": res["band_99"],
         }
-    except sqlite3.DatabaseError as exc:
-        raise ReportInputError(f"{db}: not a usable history database ({exc})") from None
-    finally:
-        conn.close()
+    return out

@@ -15,6 +15,9 @@ from typing import Any
 
 import numpy as np
 
+from calib.record import RecordInputError
+from calib.record import plain as jsonable
+
 #: section ids and headings, in report order (Summary and Parameters come first)
 SECTIONS: tuple[tuple[str, str], ...] = (
     ("summary", "Summary"),
@@ -44,8 +47,8 @@ PARAMETER_COLUMNS: tuple[tuple[str, str], ...] = (
 )
 
 
-class ReportInputError(ValueError):
-    """Input a report cannot be made from. One line: ``<file>: <problem>``."""
+#: input a report cannot be made from. One line: ``<file>: <problem>`` (calib.record's)
+ReportInputError = RecordInputError
 
 
 def fmt(x: Any, digits: int = 5) -> str:
@@ -68,25 +71,6 @@ def fmt_interval(lo: float | None, hi: float | None) -> str:
     if lo is None or hi is None:
         return "-"
     return f"[{fmt(lo)}, {fmt(hi)}]"
-
-
-def jsonable(x: Any) -> Any:
-    """Plain JSON types: numpy scalars and arrays unwrapped, NaN and inf as None."""
-    if isinstance(x, dict):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return [jsonable(v) for v in x.tolist()]
-    if isinstance(x, bool | np.bool_):
-        return bool(x)
-    if isinstance(x, int | np.integer):
-        return int(x)
-    if isinstance(x, float | np.floating):
-        return float(x) if math.isfinite(float(x)) else None
-    if x is None or isinstance(x, str):
-        return x
-    return str(x)
 
 
 @dataclass

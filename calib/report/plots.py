@@ -18,6 +18,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
+from calib.record import thin
+
 DPI = 100
 NEW, OLD, DATA, REF = "#1f5fa8", "#c0392b", "#555555", "#e08e0b"
 ALPHA_C, BETA_C = "#1f5fa8", "#2e8b57"
@@ -36,21 +38,21 @@ def png(fig: Figure) -> bytes:
     return buf.getvalue()
 
 
-def thin(n: int, most: int = 4000) -> NDArray[np.int64]:
-    """At most ``most`` evenly spread indices of ``n`` samples (plots need no more)."""
-    if n <= most:
-        return np.arange(n)
-    return np.unique(np.linspace(0, n - 1, most).astype(np.int64))
-
-
 def _grid(ax) -> None:
     ax.grid(True, color="#dddddd", linewidth=0.6)
 
 
 def torque_fit(
-    x: NDArray, measured: NDArray, model: NDArray, xlabel: str, fit: float, old_fit: float | None
+    x: NDArray,
+    measured: NDArray,
+    model: NDArray,
+    xlabel: str,
+    fit: float,
+    old_fit: float | None,
+    old_model: NDArray | None = None,
 ) -> bytes:
-    """Measured link torque (eq 7's right-hand side) against the model, in time and 1:1."""
+    """Measured link torque (eq 7's right-hand side) against the new (and the previous)
+    model, in time and 1:1."""
     fig = _figure(11, 3.8)
     a, b = fig.subplots(1, 2, width_ratios=[2.2, 1])
     k = thin(x.size)
@@ -65,19 +67,31 @@ def torque_fit(
         label="measured (eq 7 right-hand side)",
     )
     a.plot(x[k], model[k], ".", ms=1.6, color=NEW, label=f"new model, fit {fit:.1f} %")
-    if old_fit is not None:
-        a.set_title(f"previous file on the same samples: fit {old_fit:.1f} %", fontsize=9)
+    if old_model is not None:
+        a.plot(x[k], old_model[k], "x", ms=2.2, mew=0.5, color=OLD,
+               label=f"previous model, fit {old_fit:.1f} %")  # fmt: skip
+        a.set_title("measured torque, the new and the previous model on the same samples",
+                    fontsize=9)  # fmt: skip
+    elif old_fit is not None:
+        a.set_title(f"previous model (not drawn) on the same samples: fit {old_fit:.1f} %",
+                    fontsize=9)  # fmt: skip
     a.set_xlabel(xlabel)
     a.set_ylabel("link torque (N m)")
     a.legend(loc="upper right", fontsize=8, markerscale=4)
     _grid(a)
-    b.plot(measured[k], model[k], ".", ms=2.0, color=NEW)
-    lo = float(min(measured.min(), model.min()))
-    hi = float(max(measured.max(), model.max()))
+    b.plot(measured[k], model[k], ".", ms=2.0, color=NEW, label="new model")
+    ends = [measured.min(), model.min(), measured.max(), model.max()]
+    if old_model is not None:
+        b.plot(measured[k], old_model[k], "x", ms=2.2, mew=0.5, color=OLD, label="previous model")
+        ends += [old_model.min(), old_model.max()]
+    lo, hi = float(min(ends)), float(max(ends))
     b.plot([lo, hi], [lo, hi], "-", color="black", lw=0.8)
     b.set_xlabel("measured (N m)")
     b.set_ylabel("model J_T θ̈ + C_T θ̇ (N m)")
-    b.set_title("new model against measured", fontsize=9)
+    b.set_title("models against measured" if old_model is not None else
+                "new model against measured", fontsize=9)  # fmt: skip
+    if old_model is not None:
+        b.legend(loc="upper left", fontsize=7, markerscale=3)
     _grid(b)
     return png(fig)
 
@@ -156,6 +170,13 @@ def residuals(
     return png(fig)
 
 
+def _mu_points(ax, pts, marker: str, color: str, mfc: str, label: str) -> None:
+    if pts:
+        ax.errorbar([p["v_mm_s"] for p in pts], [p["mu"] for p in pts],
+                    yerr=[p["mu_std"] or 0.0 for p in pts], fmt=marker, ms=4, color=color,
+                    mfc=mfc, capsize=2, label=label)  # fmt: skip
+
+
 def stribeck(curves: dict[str, dict[str, Any]], v_mm: NDArray) -> bytes:
     """mu(v) per worm: new and previous curves, apparent friction per speed bin."""
     worms = list(curves)
@@ -166,18 +187,9 @@ def stribeck(curves: dict[str, dict[str, Any]], v_mm: NDArray) -> bytes:
         ax.plot(v_mm, c["new"], "-", color=NEW, lw=1.6, label="new file")
         if c.get("old") is not None:
             ax.plot(v_mm, c["old"], "--", color=OLD, lw=1.2, label="previous file")
-        pts = c.get("points") or []
-        if pts:
-            ax.errorbar(
-                [p["v_mm_s"] for p in pts],
-                [p["mu"] for p in pts],
-                yerr=[p["mu_std"] or 0.0 for p in pts],
-                fmt="o",
-                ms=4,
-                color=DATA,
-                capsize=2,
-                label="apparent μ per speed bin (logs)",
-            )
+        _mu_points(ax, c.get("points"), "o", DATA, DATA, "apparent μ per speed bin (logs)")
+        _mu_points(ax, c.get("slow_points"), "s", REF, "none",
+                   "apparent μ below 3 mm/s (steady slow sliding)")  # fmt: skip
         if c.get("v_min_mm_s") is not None:
             ax.axvspan(v_mm[0], c["v_min_mm_s"], color="#eeeeee", label="below the slowest sample")
         ax.set_xscale("log")
@@ -196,8 +208,16 @@ def _pieces(t: NDArray) -> list[slice]:
     return [slice(a, b) for a, b in itertools.pairwise(edges)]
 
 
-def ekf(traj: dict[str, dict[str, Any]]) -> bytes:
-    """The EKF's parameter trajectories with their ±1 std band and the files' values."""
+#: y-axis units of the EKF's tracked parameters
+EKF_UNITS = {"mu_d_alpha": "μ_d α (-)", "mu_d_beta": "μ_d β (-)",
+             "C_alpha": "C_α (N m s/rad)", "C_beta": "C_β (N m s/rad)",
+             "C_theta": "C_θ (N m s/rad)"}  # fmt: skip
+LOG_STYLES = ("-", "--", "-.", ":")
+LOG_COLORS = (NEW, BETA_C, DATA, REF)
+
+
+def ekf(traj: dict[str, dict[str, Any]], log_names: Sequence[str] = ()) -> bytes:
+    """The EKF's parameter trajectories, one style per log, with ±1 std and the files' values."""
     names = list(traj)
     cols = 2 if len(names) > 1 else 1
     rows = (len(names) + cols - 1) // cols
@@ -206,30 +226,68 @@ def ekf(traj: dict[str, dict[str, Any]]) -> bytes:
     for ax, n in zip(axes, names, strict=False):
         d = traj[n]
         t, v = np.asarray(d["t"]), np.asarray(d["value"])
-        sd = np.asarray(d["std"]) if d.get("std") is not None else None
-        for i, s in enumerate(_pieces(t)):
-            ax.plot(t[s], v[s], "-", color=NEW, lw=1.4, label="EKF estimate" if i == 0 else None)
+        sd = np.asarray(d["std"], dtype=float) if d.get("std") is not None else None
+        pieces = _pieces(t)
+        named = len(log_names) == len(pieces)  # else the logs are numbered
+        for i, s in enumerate(pieces):
+            col, ls = LOG_COLORS[i % len(LOG_COLORS)], LOG_STYLES[i % len(LOG_STYLES)]
+            log = log_names[i] if named else f"log {i + 1}"
+            ax.plot(t[s], v[s], ls, color=col, lw=1.4, label=f"EKF, {log}")
             if sd is not None:
-                ax.fill_between(
-                    t[s],
-                    v[s] - sd[s],
-                    v[s] + sd[s],
-                    color=NEW,
-                    alpha=0.15,
-                    label="±1 std" if i == 0 else None,
-                )
+                ax.fill_between(t[s], v[s] - sd[s], v[s] + sd[s], color=col, alpha=0.15,
+                                label="±1 std" if i == 0 else None)  # fmt: skip
         if d.get("new") is not None:
-            ax.axhline(d["new"], color=NEW, ls=":", lw=1.0, label="new file")
+            ax.axhline(d["new"], color="black", ls=":", lw=1.0, label="new file")
         if d.get("previous") is not None:
             ax.axhline(d["previous"], color=OLD, ls="--", lw=1.0, label="previous file")
         title = n + ("" if d.get("identified", True) else " (not offered as an estimate)")
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("t in the log (s)")
+        ax.set_ylabel(EKF_UNITS.get(n, n), fontsize=8)
         ax.legend(loc="best", fontsize=7)
         _grid(ax)
     for ax in axes[len(names) :]:
         ax.set_visible(False)
     return png(fig)
+
+
+def breakaway(b: dict[str, Any]) -> bytes:
+    """Leader torque at each breakaway onset against each file's threshold (eq 11/13)."""
+    fig = _figure(11, 3.8)
+    axes = np.atleast_1d(fig.subplots(1, 2, squeeze=False)[0])
+    ons = b["onsets"]
+    for ax, sgn, name in zip(
+        axes,
+        (-1, 1),
+        ("moving negative: α leads (eq 11)", "moving positive: β leads (eq 13)"),
+        strict=True,
+    ):
+        ix = [i for i, o in enumerate(ons) if o["direction"] == sgn]
+        obs = np.array([abs(ons[i]["tau_leader"]) for i in ix])
+        err = np.array([ons[i]["sigma"] for i in ix])
+        for key, col, mfc, label in (
+            ("threshold_new", NEW, NEW, "new file"),
+            ("threshold_old", OLD, "none", "previous file"),
+        ):
+            if b.get(key) is None or not ix:
+                continue
+            pred = np.array([abs(b[key][i]) for i in ix])
+            ax.errorbar(
+                pred, obs, yerr=err, fmt="o", ms=4, color=col, mfc=mfc, capsize=2, label=label
+            )
+        if ix:
+            vals = [obs] + [
+                np.abs(np.asarray(b[k])[ix]) for k in ("threshold_new", "threshold_old") if b.get(k)
+            ]
+            lo, hi = float(min(x.min() for x in vals)), float(max(x.max() for x in vals))
+            ax.plot([lo, hi], [lo, hi], "-", color="black", lw=0.8)
+        ax.set_xlabel("predicted breakaway torque |τ_leader| (N m)")
+        ax.set_ylabel("logged |τ_leader| at onset (N m)")
+        ax.set_title(f"{name}: {len(ix)} onsets", fontsize=9)
+        if ix:
+            ax.legend(loc="upper left", fontsize=7)
+        _grid(ax)
+    return png(fig)  # fmt: skip
 
 
 def backlash(loops: dict[str, dict[str, Any]]) -> bytes:
@@ -347,6 +405,19 @@ def closed_loop(sims: dict[str, Any], criterion: float) -> bytes:
         af.plot(s["t"], s["F_Na"], "-", color=ALPHA_C, lw=0.5, label="F_Nα")
         af.plot(s["t"], s["F_Nb"], "-", color=BETA_C, lw=0.5, label="F_Nβ")
         af.axhline(0.0, color="black", lw=0.6)
+        if s.get("judged") is not None:
+            rest = ~np.asarray(s["judged"], dtype=bool)
+            af.fill_between(
+                s["t"],
+                0,
+                1,
+                where=rest,
+                color="#dddddd",
+                alpha=0.6,
+                lw=0,
+                transform=af.get_xaxis_transform(),
+                label="slow or at rest (5 % allowance)",
+            )
         at.set_title(f"motor torques, {label[tag]}", fontsize=9)
         af.set_title(f"contact forces, {label[tag]}", fontsize=9)
         af.set_xlabel("t (s)")

@@ -114,6 +114,8 @@ def _html_summary(r: Report) -> str:
     else:
         verdict = f'<div class="verdict">Validation: {_e(v["text"])}</div>'
     out = [verdict]
+    if s.get("whiteness"):
+        out.append(f'<p class="whiteness">Whiteness: {_e(s["whiteness"]["text"])}.</p>')
     if s.get("message"):
         out.append(f"<p>{_e(s['message'])}</p>")
     out.append("<h3>What changed</h3>")
@@ -245,6 +247,8 @@ def to_markdown(r: Report, images: str) -> str:
     ]
     out.append("## Summary\n")
     out.append(f"**Validation:** {s['verdict']['text']}\n")
+    if s.get("whiteness"):
+        out.append(f"**Whiteness:** {s['whiteness']['text']}.\n")
     if s.get("message"):
         out.append(s["message"] + "\n")
     out.append("### What changed\n")
