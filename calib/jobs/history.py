@@ -215,7 +215,7 @@ class History:
         tables = {r[0] for r in c.execute("SELECT name FROM sqlite_master WHERE type = 'table'")
                   if not r[0].startswith("sqlite_")}  # fmt: skip
         version = c.execute("PRAGMA user_version").fetchone()[0]
-        if app == 0 and (not tables or (tables == OUR_TABLES and version >= 1)):
+        if app == 0 and (not tables or (tables - {"records"} == OUR_TABLES and version >= 1)):
             return  # new or empty, or ours from before the application id
         raise HistoryError(
             f"{self.path}: not a dualworm-calib history database (application_id {app:#x}, "
