@@ -39,6 +39,7 @@ class EquationFit:
     rhs: np.ndarray
     model: np.ndarray
     old_model: np.ndarray | None
+    old_rhs: np.ndarray | None  # eq (7)'s right-hand side under the previous file's friction
     fit: float
     old_fit: float | None
     r: np.ndarray  # weighted residual
@@ -71,11 +72,12 @@ def equation_fit(
     xs = x.take(mask)
     model = tt["J_T"][mask] * xs.theta_ddot + tt["C_T"][mask] * xs.theta_dot
     rhs = tt["rhs"][mask]
-    old_fit = old_model = None
+    old_fit = old_model = old_rhs = None
     if old is not None:
         to = terms(old, xs)
         old_model = to["J_T"] * xs.theta_ddot + to["C_T"] * xs.theta_dot
-        old_fit = fit_percent(to["rhs"], old_model)
+        old_rhs = to["rhs"]
+        old_fit = fit_percent(old_rhs, old_model)
     if len(runs) == 1:
         ab, label = prep.t[mask] - float(runs[0].data["t"].iloc[0]), "t (s), case-I samples"
     else:
@@ -87,6 +89,7 @@ def equation_fit(
         rhs,
         model,
         old_model,
+        old_rhs,
         fit_percent(rhs, model),
         old_fit,
         r[mask],
@@ -107,6 +110,7 @@ def torque_data(fit: EquationFit) -> dict[str, Any]:
             "measured": fit.rhs[k],
             "model": fit.model[k],
             "old_model": None if fit.old_model is None else fit.old_model[k],
+            "old_measured": None if fit.old_rhs is None else fit.old_rhs[k],
             "fit_percent": fit.fit,
             "old_fit_percent": fit.old_fit,
             "samples": int(fit.rhs.size),

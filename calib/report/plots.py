@@ -50,6 +50,7 @@ def torque_fit(
     fit: float,
     old_fit: float | None,
     old_model: NDArray | None = None,
+    old_measured: NDArray | None = None,
 ) -> bytes:
     """Measured link torque (eq 7's right-hand side) against the new (and the previous)
     model, in time and 1:1."""
@@ -82,8 +83,9 @@ def torque_fit(
     b.plot(measured[k], model[k], ".", ms=2.0, color=NEW, label="new model")
     ends = [measured.min(), model.min(), measured.max(), model.max()]
     if old_model is not None:
-        b.plot(measured[k], old_model[k], "x", ms=2.2, mew=0.5, color=OLD, label="previous model")
-        ends += [old_model.min(), old_model.max()]
+        om = measured if old_measured is None else old_measured  # its own right-hand side
+        b.plot(om[k], old_model[k], "x", ms=2.2, mew=0.5, color=OLD, label="previous model")
+        ends += [old_model.min(), old_model.max(), om.min(), om.max()]
     lo, hi = float(min(ends)), float(max(ends))
     b.plot([lo, hi], [lo, hi], "-", color="black", lw=0.8)
     b.set_xlabel("measured (N m)")

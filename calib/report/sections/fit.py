@@ -30,10 +30,12 @@ def model_fit_section(v: View) -> Section:
         )
         if old_fit is not None:
             cap += (
-                f"; the previous file's model on the same samples (hollow, in the 1:1 "
-                f"panel too) fits {old_fit:.1f} %"
+                f"; the previous file's model on the same samples (red crosses, in the 1:1 "
+                f"panel too) fits {old_fit:.1f} %. Eq (7)'s right-hand side holds each "
+                "file's friction: the fit % and the 1:1 panel compare each model with its own"
             )
         old = None if tq["old_model"] is None else arr(tq["old_model"])
+        old_rhs = None if tq.get("old_measured") is None else arr(tq["old_measured"])
         png = plots.torque_fit(
             arr(tq["x"]),
             arr(tq["measured"]),
@@ -42,6 +44,7 @@ def model_fit_section(v: View) -> Section:
             fit,
             old_fit,
             old,
+            old_rhs,
         )
         s.figures.append(Figure("torque-fit", cap + ".", png))
         s.numbers["torque"] = {
