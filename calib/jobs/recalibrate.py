@@ -206,6 +206,8 @@ class _Job:
     seed: int
     progress: Progress | None
     note: str = ""  # said after every reason: the file changed since the job that wrote it
+    db: Path | None = None  # the history's file (the record keeps the database as of the job)
+    mapping: Mapping | None = None  # the logs' channel mapping
 
     @property
     def params_sha(self) -> str:
@@ -235,7 +237,7 @@ def _job(logs_dir, params, db, mapping, min_change, tracking_threshold, estimato
     except HistoryError as exc:
         return RecalibrationResult(EXIT_BAD_CONFIG, "bad_config", str(exc))
     job = _Job(params, history, started, params_text, clock, min_change, tracking_threshold,
-               draws, seed, progress)  # fmt: skip
+               draws, seed, progress, db=Path(db), mapping=mp)  # fmt: skip
     try:
         new, unhashable = _new_logs(logs_dir, history)
         last = history.last_written(str(params))
@@ -368,7 +370,10 @@ def _moved(prop: CalibrationResult, prior: PlantParams) -> dict[str, float]:
 
 def _decide(job: _Job, batch: _Batch, prop: CalibrationResult, estimates: list[dict],
             trajectories: list[dict]) -> RecalibrationResult:  # fmt: skip
-    """No change, or validate and write the candidate: the decision, recorded."""
+    """No change, or validate and write the candidate: the decision, recorded (with the
+    calibration record its report draws, for an update or a failed validation)."""
+    from calib.evidence import keep_record
+
     moved = _moved(prop, prop.current.plant)
     big = {n: z for n, z in moved.items() if abs(z) > job.min_change}
     errs = [e for e in (_tracking_error(r) for r in batch.runs) if e is not None]
@@ -404,6 +409,7 @@ def _decide(job: _Job, batch: _Batch, prop: CalibrationResult, estimates: list[d
             + (v.violations[0] if v.violations else "?")
         )
         jid = job.record("validation_failed", reason, EXIT_VALIDATION_FAILED, *rows, vdict, [])
+        keep_record(job.history, job.db, jid, prop, batch.runs, job.mapping, job.seed)
         return RecalibrationResult(EXIT_VALIDATION_FAILED, "validation_failed",
                                    reason + job.note, new_names, batch.skipped, moved, prop,
                                    jid)  # fmt: skip
@@ -417,6 +423,7 @@ def _decide(job: _Job, batch: _Batch, prop: CalibrationResult, estimates: list[d
     ]  # fmt: skip
     reason = "updated (" + "; ".join(why) + ")"
     jid = job.record("updated", reason, EXIT_OK, *rows, vdict, files)
+    keep_record(job.history, job.db, jid, prop, batch.runs, job.mapping, job.seed)
     return RecalibrationResult(EXIT_OK, "updated", reason + job.note, new_names, batch.skipped,
                                moved, prop, jid, None if prop.previous_copy is None
                                else str(prop.previous_copy))  # fmt: skip
