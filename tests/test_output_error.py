@@ -114,8 +114,10 @@ def test_stribeck_curve_not_identified_without_slow_motion(steady_log):
     strict=True,
     reason=(
         "the matrix's stick-slip cell (the 20 000-count link encoder in the position loop) "
-        "passes the residual-variance check: OE identifies everything there instead of "
-        "refusing it; the windows' stick-slip is not detected yet"
+        "passes the residual-variance check (0.3-0.7): OE identifies everything there. Its "
+        "mu_s/epsilon there are right in 10 of 12 seeds (ls+oe uses them), but its mu_d std "
+        "is short in 9 of 24 (benchmarks/RESULTS.md, 'Output error where least squares "
+        "refuses'), so a refusal of mu_d is still what this test asks"
     ),
 )
 def test_stick_slip_is_refused_rather_than_fitted():
@@ -142,3 +144,47 @@ def test_cli_estimate_oe_json(tmp_path):
     assert all(n in data["reasons"] for n, ok in data["identified"].items() if not ok)
     assert data["cov_names"] == [n for n in data["cov_names"] if data["identified"][n]]
     assert "cross_check" in data["diagnostics"]["oe"]
+
+
+def test_ls_plus_oe_takes_the_stribeck_curve_from_stick_slip_windows():
+    """``ls+oe``: where slow motion stick-slips, least squares drops those windows and
+    leaves mu_s and epsilon at the prior; the output error fits them (issue 13,
+    deliverables 1-2), and the rest stays least squares'. The issue's tolerances: mu_s
+    within 3 %, epsilon within 15 %, within 3 of the reported std."""
+    from calib.estimators.api import estimate
+
+    run = operation_log(STICK_SLIP, PRIOR_FILE, seed=1, duration=12.0).run
+    truth = STICK_SLIP.truth(PRIOR)
+    ls = estimate([run], PRIOR, "ls")
+    both = estimate([run], PRIOR, "ls+oe")
+    assert not any(ls.identified[n] for n in ("mu_s_alpha", "mu_s_beta", "epsilon"))
+    assert both.diagnostics["oe"]["filled"] == ["mu_s_alpha", "mu_s_beta", "epsilon"]
+    for name in ("mu_s_alpha", "mu_s_beta", "epsilon"):
+        assert both.identified[name], (name, both.reasons.get(name))
+        err = both.params[name] - getattr(truth, name)
+        assert abs(err / getattr(truth, name)) < TOL[name], (name, err)
+        assert abs(err) <= 3 * both.std[name], (name, err, both.std[name])
+        assert name in both.cov_names
+    for name in ("mu_d_alpha", "mu_d_beta", "J_alpha", "J_beta"):
+        assert both.params[name] == ls.params[name] and both.std[name] == ls.std[name]
+    assert both.frozen_std.keys().isdisjoint({"mu_s_alpha", "mu_s_beta", "epsilon"})
+
+
+def test_calibrate_with_ls_plus_oe_writes_the_stribeck_curve_of_a_stick_slip_log(tmp_path):
+    # calibrate fits on the first 70 % of the log and gates on the rest; the stick-slip
+    # log's mu_s and epsilon, frozen under ls, are identified and written under ls+oe
+    res = operation_log(STICK_SLIP, PRIOR_FILE, seed=1, duration=30.0)
+    log, out = tmp_path / "use.csv", tmp_path / "new.yaml"
+    write_csv(res.run, log)
+    cli = CliRunner().invoke(app, ["calibrate", str(log), "--params",
+                                   "datasets/params/paper-table1.yaml", "--out", str(out),
+                                   "--estimator", "ls+oe", "--draws", "4", "--json"])  # fmt: skip
+    assert cli.exit_code == 0, cli.output
+    d = json.loads(cli.stdout)
+    truth = STICK_SLIP.truth(PRIOR)
+    assert {"mu_s_alpha", "mu_s_beta", "epsilon"} <= set(d["updated"])
+    for name in ("mu_s_alpha", "mu_s_beta", "epsilon"):
+        err = d["params"][name] - getattr(truth, name)
+        assert abs(err / getattr(truth, name)) < TOL[name], (name, err)
+        assert abs(err) <= 3 * d["std"][name], (name, err, d["std"][name])
+    assert load_params(out).plant.mu_s_alpha == pytest.approx(d["params"]["mu_s_alpha"])

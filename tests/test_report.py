@@ -286,6 +286,21 @@ def test_a_report_from_the_history_alone_is_the_jobs_report(work, tmp_path):
     assert STAMP.sub("created -", html) == STAMP.sub("created -", job)
     with pytest.raises(ReportInputError, match="no calibration record kept for job 99"):
         report_of_history(db, 99)
+    # the same from the command line: calib report --db DB --job N
+    import sqlite3
+    from contextlib import closing
+
+    with closing(sqlite3.connect(db)) as c:
+        (jid,) = c.execute("SELECT max(job_id) FROM records").fetchone()
+    out = tmp_path / "again.html"
+    res = runner.invoke(app, ["report", "--db", str(db), "--job", str(jid), "--out", str(out),
+                              "--quiet"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert STAMP.sub("created -", out.read_text()) == STAMP.sub("created -", job)
+    for args, why in ((["--db", str(db), "--job", "99"], "no calibration record kept"),
+                      ([], "give --params FILE, or --db DB --job N")):  # fmt: skip
+        res = runner.invoke(app, ["report", *args, "--out", str(out), "--quiet"])
+        assert res.exit_code == 2 and why in res.output and "Traceback" not in res.output
 
 
 def test_the_report_package_computes_nothing():

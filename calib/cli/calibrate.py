@@ -7,6 +7,7 @@ from typing import Annotated, Any, NoReturn
 
 import typer
 
+from calib.cli.jobopts import ESTIMATOR_HELP
 from calib.cli.jsonout import dumps
 from calib.cli.logopts import TimeOpt, mapping_for
 from calib.cli.progress import progress_bar, step
@@ -90,7 +91,10 @@ def calibrate_command(
     out: Annotated[Path, typer.Option("--out", help="new parameter file (YAML)")],
     params: Annotated[Path, typer.Option(help="current parameter file")] = DEFAULT_PARAMS,
     map: Annotated[Path | None, typer.Option("--map", help="mapping file (YAML)")] = None,
-    estimator: Annotated[str, typer.Option(help="ls, ekf or both")] = "ls",
+    estimator: Annotated[
+        str,
+        typer.Option(help=ESTIMATOR_HELP),
+    ] = "ls",
     backlash: Annotated[Path | None, typer.Option(help="backlash test log")] = None,
     static: Annotated[Path | None, typer.Option(help="static deflection test log")] = None,
     report: Annotated[Path | None, typer.Option(help="write a report here")] = None,

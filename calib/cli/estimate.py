@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from calib.cli.jobopts import ESTIMATOR_HELP
 from calib.cli.jsonout import dumps
 from calib.cli.logopts import TimeOpt
 from calib.cli.progress import progress_bar, step
@@ -39,7 +40,10 @@ def estimate_command(
     logs: Annotated[list[Path], typer.Argument(help="motion logs")],
     map: Annotated[Path | None, typer.Option("--map", help="mapping file (YAML)")] = None,
     prior: Annotated[Path, typer.Option(help="prior parameter file")] = DEFAULT_PARAMS,
-    estimator: Annotated[str, typer.Option(help="ls, ekf, both or oe")] = "ls",
+    estimator: Annotated[
+        str,
+        typer.Option(help=ESTIMATOR_HELP),
+    ] = "ls",
     as_json: Annotated[bool, typer.Option("--json", help="one JSON object on stdout")] = False,
     time: TimeOpt = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="no progress bars")] = False,

@@ -12,7 +12,12 @@ MinChangeOpt = Annotated[
 TrackingOpt = Annotated[
     float, typer.Option(help="update when logged max |theta_d - theta| exceeds this, rad")
 ]
-EstimatorOpt = Annotated[str, typer.Option(help="ls, ekf or both")]
+#: --estimator (calib.estimators.api.ESTIMATORS)
+ESTIMATOR_HELP = (
+    "ls, ekf, both, oe or ls+oe (ls with mu_s and epsilon from the output "
+    "error where least squares leaves them)"
+)
+EstimatorOpt = Annotated[str, typer.Option(help=ESTIMATOR_HELP)]
 DrawsOpt = Annotated[int, typer.Option(help="validation plants drawn")]
 SeedOpt = Annotated[int, typer.Option(help="seed of draws and sensor noise")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="one JSON object on stdout")]

@@ -19,7 +19,10 @@ from calib.estimators.runup import CONTEXT_REL, RunupEstimator
 from calib.io.run import Run
 from calib.model.params import ParameterFile, PlantParams
 
-ESTIMATORS = ("ls", "ekf", "both", "oe")
+ESTIMATORS = ("ls", "ekf", "both", "oe", "ls+oe")
+#: the Stribeck parameters ``ls+oe`` asks the output error for where least squares and
+#: a breakaway test left them at the prior
+STRIBECK = ("mu_s_alpha", "mu_s_beta", "epsilon")
 
 
 def _clean(x: float) -> float | None:
@@ -37,8 +40,12 @@ def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls",
     ``ls``: least squares; ``ekf``: the drift filter (friction only, see its
     reasons); ``both``: least squares, with the filter's final friction and its
     trajectories under ``diagnostics["ekf"]``; ``oe``: output error over short
-    windows (``OutputErrorEstimator``), cross-checked against least squares. A
-    parameter not identified keeps the prior value and ``reasons`` says why.
+    windows (``OutputErrorEstimator``), cross-checked against least squares;
+    ``ls+oe``: least squares (and a breakaway test), with ``mu_s`` and ``epsilon``
+    from the output error where those left them at the prior (stick-slip or a small
+    Stribeck excess: the output error fits the windows least squares drops;
+    :func:`_stribeck_from_output_error`). A parameter not identified keeps the prior
+    value and ``reasons`` says why.
     Several estimators' results are combined by :func:`calib.estimators.result.merge`.
 
     Raises:
@@ -49,9 +56,11 @@ def estimate(runs: Sequence[Run], prior: PlantParams, estimator: str = "ls",
     check_runs(runs)
     prior_std = prior_std or default_prior_std(ParameterFile(plant=prior))
     out = Estimate.at_prior(prior, ESTIMATED, estimator)
-    if estimator in ("ls", "both"):
+    if estimator in ("ls", "both", "ls+oe"):
         ls = LeastSquaresEstimator().fit(runs, prior, prior_std)
         out = _with_breakaway(_least_squares(ls, estimator), runs, prior)
+        if estimator == "ls+oe":
+            out = _stribeck_from_output_error(out, ls, runs, prior)
     if estimator == "oe":
         out = _output_error(runs, prior, prior_std)
     if estimator in ("ekf", "both"):
@@ -131,6 +140,50 @@ def _output_error(runs: Sequence[Run], prior: PlantParams,
     oe = OutputErrorEstimator().fit(runs, prior, reference=ls)
     names = list(oe.cov_names_) if oe.cov_ is not None else []
     return _fitted(oe, "oe", "oe", oe.cov_, names)
+
+
+def _stribeck_from_output_error(out: Estimate, ls: LeastSquaresEstimator,
+                                runs: Sequence[Run], prior: PlantParams) -> Estimate:  # fmt: skip
+    """``ls+oe``: the Stribeck parameters ``out`` left at the prior, from the output error.
+
+    The output error (started from and cross-checked against ``ls``) fits the plant
+    to the encoders' crossing times over short windows, stick-slip ones included, so
+    it sees the slow motion least squares drops. Only what ``out`` did not identify
+    is taken from it, with the output error's own covariance among those parameters,
+    uncorrelated with the rest (``merge``); ``mu_d``, ``J`` and ``C`` stay least
+    squares'. Its full result is under ``diagnostics["oe"]``. Measured on the
+    mismatch matrix (benchmarks/RESULTS.md, "Output error where least squares
+    refuses"): in 31 logs where least squares refused them, ``mu_s`` within 3 % in 27,
+    ``epsilon`` within 15 % in 22, |z| <= 3 in 27 of 31: its std is short in about one
+    log in eight.
+    """
+    missing = [n for n in STRIBECK if not out.identified[n]]
+    if not missing:
+        return out.with_diagnostics(oe={"fitted": False, "why": "mu_s and epsilon identified "
+                                        "without it"})  # fmt: skip
+    oe = OutputErrorEstimator().fit(runs, prior, reference=ls)
+    found = [n for n in missing if oe.identified_[n]]
+    out = out.with_diagnostics(oe={**oe.diagnostics_, "params": dict(oe.params_),
+                                   "std": dict(oe.std_), "identified": dict(oe.identified_),
+                                   "filled": found})  # fmt: skip
+    if not found:
+        reasons = {n: f"{out.reasons[n]}; output error: {oe.reasons_.get(n, 'not identified')}"
+                   for n in missing}  # fmt: skip
+        return dataclasses.replace(out, reasons={**out.reasons, **reasons})
+    names = list(oe.cov_names_) if oe.cov_ is not None else []
+    if all(n in names for n in found):
+        idx = [names.index(n) for n in found]
+        cov = oe.cov_[np.ix_(idx, idx)]
+    else:  # no covariance from the fit: its variances alone
+        cov = np.diag([oe.std_[n] ** 2 for n in found])
+    fill = Estimate(
+        params={n: float(oe.params_[n]) for n in found},
+        std={n: _clean(oe.std_[n]) for n in found},
+        identified=dict.fromkeys(found, True),
+        cov=cov,
+        cov_names=found,
+    )
+    return merge(out, fill)
 
 
 def _with_breakaway(out: Estimate, runs: Sequence[Run], prior: PlantParams) -> Estimate:
