@@ -258,6 +258,13 @@ def test_calibration_reports_from_calibrate_and_recalibrate(work):
     html = out.read_text()
     page = _assert_every_section_with_images(html, expect_absent=("history",))
     assert "No history database given" in page.sections["history"]["notes"][0]
+    # the summary states the data gate's own verdict and figures (it read "FAILED ... -"
+    # on a passing gate: the record took the gate's dataclass, whose verdict is a property)
+    gate = work["result"].validation.data_gate
+    assert gate is not None and gate.passed
+    summary = page.sections["summary"]["text"]
+    assert "data gate PASSED on the held-out data" in summary
+    assert "weighted rms residual -" not in summary
     assert "estimator 'ekf' or 'both'" in page.sections["ekf"]["text"]  # the calibration's EKF
     # recalibrate --report: the job's own report, with its history database
     page = _assert_every_section_with_images(

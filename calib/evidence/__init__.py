@@ -56,6 +56,10 @@ def decision_of(
                 "band_99": diag.get("band_99"),
             }
         v = r.validation.as_dict() if r.validation is not None else None
+        if v is not None and r.validation.data_gate is not None:
+            # the gate's figures as the file records them (its verdict is a property,
+            # which asdict leaves out: the summary read "data gate FAILED" on a pass)
+            v["data_gate"] = r.validation.data_gate.summary()
         return Decision(
             dict(d["std"]),
             list(d["updated"]),
