@@ -300,14 +300,16 @@ def test_calibrate_does_not_write_a_file_that_fails_the_gate(tmp_path, table1):
     run = read_run(WORN_LOG)
     r = propose([run], [WORN_LOG], table1)
     # the estimate is replaced by a file 10 % off in mu_d: the gate must stop it
-    r.candidate = dataclasses.replace(r.candidate, plant=_mu_d(r.candidate.plant, 1.1))
-    validate_proposal(r, [run], [WORN_LOG], TABLE1, draws=1)
-    assert isinstance(r.validation.data_gate, GateResult)
-    assert r.status == "validation_failed" and not r.passed
-    assert r.validation.closed_loop_passed  # the closed loop alone would have let it through
+    r = dataclasses.replace(r, candidate=dataclasses.replace(
+        r.candidate, plant=_mu_d(r.candidate.plant, 1.1)))  # fmt: skip
+    v = validate_proposal(r, [run], [WORN_LOG], TABLE1, draws=1)
+    assert r.validation is None and r.status != "validation_failed"  # returned, not mutated
+    assert isinstance(v.validation.data_gate, GateResult)
+    assert v.status == "validation_failed" and not v.passed
+    assert v.validation.closed_loop_passed  # the closed loop alone would have let it through
     out = tmp_path / "new.yaml"
-    write_proposal(r, out)
-    assert not out.exists() and "mean residual" in r.message
+    w = write_proposal(v, out)
+    assert not out.exists() and "mean residual" in w.message and v.message == r.message
 
 
 def test_the_candidates_covariance_widens_its_bound(session):

@@ -11,6 +11,7 @@ then draws it without computing anything. One module per kind of evidence:
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -260,11 +261,12 @@ def keep_record(
     runs: Sequence[Run],
     mapping: Mapping | None = None,
     seed: int = 0,
-) -> CalibrationRecord | None:
+) -> CalibrationResult:
     """Make a job's record (with the database as of the job) and keep it with the job.
 
-    ``history``: the job's open :class:`calib.jobs.history.History`. Sets
-    ``result.record``. A record that cannot be made leaves the job as it is (None).
+    ``history``: the job's open :class:`calib.jobs.history.History`. Returns
+    ``result`` with its ``record`` (a new result; ``result`` is left as it was). A
+    record that cannot be made leaves the job as it is: ``result`` is returned.
     """
     rows = {
         "db": str(db),
@@ -275,7 +277,6 @@ def keep_record(
     try:
         rec = record_of_calibration(result, runs, mapping, rows, seed)
     except Exception:  # the job's decision stands without its report's record
-        return None
+        return result
     history.save_record(job_id, rec.to_json())
-    result.record = rec
-    return rec
+    return dataclasses.replace(result, record=rec)

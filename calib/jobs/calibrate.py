@@ -221,10 +221,11 @@ def validate_proposal(result: CalibrationResult, runs: Sequence[Run], paths: Seq
                       params_path: str | Path, draws: int = 20, seed: int = 0,
                       progress: Progress | None = None,
                       now: datetime | None = None) -> CalibrationResult:  # fmt: skip
-    """Gate the candidate on the held-out data, validate it in closed loop, fill in ``calibration``.
+    """Gate the candidate on the held-out data and validate it in closed loop.
 
     ``runs`` are the whole logs (as given to :func:`propose`, which fitted their
-    fit parts).
+    fit parts). Returns a new result: the candidate with its ``calibration``
+    section, the validation and the status; ``result`` is left as it was.
     """
     est, current, plant = result.estimates, result.current, result.candidate.plant
     cov = None if est.cov is None else np.array(est.cov)  # a writeable copy for validation
@@ -271,43 +272,46 @@ def validate_proposal(result: CalibrationResult, runs: Sequence[Run], paths: Seq
     for kind, m in result.measurements.items():
         calibration[f"{kind}_log"] = m["log"]
         calibration[f"{kind}_log_sha256"] = log_sha256(m["log"])
-    result.candidate = dataclasses.replace(result.candidate, calibration=calibration)
-    result.validation = v
-    result.status = "validated" if v.passed else "validation_failed"
-    return result
+    return dataclasses.replace(
+        result, candidate=dataclasses.replace(result.candidate, calibration=calibration),
+        validation=v, status="validated" if v.passed else "validation_failed",
+    )  # fmt: skip
 
 
 def write_proposal(result: CalibrationResult, out: str | Path, force: bool = False,
                    keep_previous: bool = True) -> CalibrationResult:  # fmt: skip
     """Write a validated candidate atomically (an existing ``out`` kept as a numbered copy).
 
-    Nothing is written when validation failed, unless ``force``.
+    Nothing is written when validation failed, unless ``force``. Returns a new
+    result (where it was written, the numbered copy, the status); ``result`` is left
+    as it was.
     """
     out = Path(out)
     v = result.validation
     if v is None:
         raise ValueError("validate the proposal before writing it")
     if not v.passed and not force:
-        result.status = "validation_failed"
-        result.message = f"validation failed, {out} not written: {v.violations[0]}"
-        return result
+        return dataclasses.replace(
+            result, status="validation_failed",
+            message=f"validation failed, {out} not written: {v.violations[0]}",
+        )  # fmt: skip
     previous = out.read_bytes() if keep_previous and out.exists() else None
     candidate = result.candidate
     copy = next_numbered(out) if previous is not None else None
     if copy is not None and Path(str(candidate.calibration.get("previous_params", ""))) == out:
         # the file replaces itself (the scheduled job): point at where the old one goes
         cal = {**candidate.calibration, "previous_params": str(copy)}
-        candidate = result.candidate = dataclasses.replace(candidate, calibration=cal)
+        candidate = dataclasses.replace(candidate, calibration=cal)
     with atomic_output(out) as tmp:
         tmp.write_text(dump_params(candidate), encoding="utf-8")
         # a file that the controller (or the next run) cannot read back never lands
         load_params(tmp, node=None)
-    if previous is not None:  # only once the new file is in place
-        result.previous_copy = numbered_copy(out, previous, copy)
-    result.out = out
-    result.status = "written" if v.passed else "forced"
-    result.message = f"wrote {out}" + ("" if v.passed else " (validation FAILED, --force)")
-    return result
+    kept = numbered_copy(out, previous, copy) if previous is not None else None  # once in place
+    return dataclasses.replace(
+        result, candidate=candidate, out=out, previous_copy=kept,
+        status="written" if v.passed else "forced",
+        message=f"wrote {out}" + ("" if v.passed else " (validation FAILED, --force)"),
+    )  # fmt: skip
 
 
 def load_current(params: str | Path, mapping: str | Path | Mapping | None,
@@ -371,11 +375,11 @@ def calibrate(logs: Sequence[str | Path], out: str | Path,
     step("estimating")
     result = propose(runs, paths, current, estimator, measurements)
     if result.status != "nothing_identified":
-        validate_proposal(result, runs, paths, params, draws, seed, progress, now)
+        result = validate_proposal(result, runs, paths, params, draws, seed, progress, now)
         result = write_proposal(result, out, force)
     if keep_record:
         from calib.evidence import record_of_calibration
 
         step("recording the evidence")
-        result.record = record_of_calibration(result, runs, mp)
+        result = dataclasses.replace(result, record=record_of_calibration(result, runs, mp))
     return result

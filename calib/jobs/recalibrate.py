@@ -397,7 +397,7 @@ def _decide(job: _Job, batch: _Batch, prop: CalibrationResult, estimates: list[d
         why.append("moved: " + ", ".join(f"{n} {z:+.1f} std" for n, z in big.items()))
     if degraded:
         why.append(f"logged tracking error {max(errs):.2e} rad > {job.tracking_threshold:g}")
-    validate_proposal(prop, batch.runs, batch.paths, job.params, job.draws, job.seed,
+    prop = validate_proposal(prop, batch.runs, batch.paths, job.params, job.draws, job.seed,
                       job.progress, job.clock())  # fmt: skip
     v = prop.validation
     vdict = prop.as_dict()["validation"]
@@ -409,11 +409,11 @@ def _decide(job: _Job, batch: _Batch, prop: CalibrationResult, estimates: list[d
             + (v.violations[0] if v.violations else "?")
         )
         jid = job.record("validation_failed", reason, EXIT_VALIDATION_FAILED, *rows, vdict, [])
-        keep_record(job.history, job.db, jid, prop, batch.runs, job.mapping, job.seed)
+        prop = keep_record(job.history, job.db, jid, prop, batch.runs, job.mapping, job.seed)
         return RecalibrationResult(EXIT_VALIDATION_FAILED, "validation_failed",
                                    reason + job.note, new_names, batch.skipped, moved, prop,
                                    jid)  # fmt: skip
-    write_proposal(prop, job.params)
+    prop = write_proposal(prop, job.params)
     written = job.params.read_text(encoding="utf-8")
     files = [
         {"role": "previous", "path": str(job.params), "sha256": job.params_sha,
@@ -423,7 +423,7 @@ def _decide(job: _Job, batch: _Batch, prop: CalibrationResult, estimates: list[d
     ]  # fmt: skip
     reason = "updated (" + "; ".join(why) + ")"
     jid = job.record("updated", reason, EXIT_OK, *rows, vdict, files)
-    keep_record(job.history, job.db, jid, prop, batch.runs, job.mapping, job.seed)
+    prop = keep_record(job.history, job.db, jid, prop, batch.runs, job.mapping, job.seed)
     return RecalibrationResult(EXIT_OK, "updated", reason + job.note, new_names, batch.skipped,
                                moved, prop, jid, None if prop.previous_copy is None
                                else str(prop.previous_copy))  # fmt: skip
