@@ -10,6 +10,7 @@ import numpy as np
 from calib.estimators.breakaway import BreakawayEstimator
 from calib.estimators.ekf import TRACKED, DriftEKF
 from calib.estimators.inputs import check_runs
+from calib.estimators.least_squares import STRIBECK as LS_STRIBECK
 from calib.estimators.least_squares import LeastSquaresEstimator
 from calib.estimators.output_error import OutputErrorEstimator
 from calib.estimators.parameters import ESTIMATED
@@ -21,8 +22,8 @@ from calib.model.params import ParameterFile, PlantParams
 
 ESTIMATORS = ("ls", "ekf", "both", "oe", "ls+oe")
 #: the Stribeck parameters ``ls+oe`` asks the output error for where least squares and
-#: a breakaway test left them at the prior
-STRIBECK = ("mu_s_alpha", "mu_s_beta", "epsilon")
+#: a breakaway test left them at the prior (least squares' own set, in ESTIMATED's order)
+STRIBECK = tuple(n for n in ESTIMATED if n in LS_STRIBECK)
 
 
 def _clean(x: float) -> float | None:
