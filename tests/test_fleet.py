@@ -164,8 +164,12 @@ def test_separate_scheduler_and_worker_processes_on_loopback(fleet, tmp_path):
     finally:
         for p in procs[::-1]:
             p.terminate()
-        for p in procs:
-            p.wait(timeout=60)
+        for p in procs:  # a worker slow to leave on a loaded machine is killed, not waited on
+            try:
+                p.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=60)
     _consistent(fleet)
 
 
