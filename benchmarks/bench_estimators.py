@@ -72,7 +72,14 @@ from calib.estimators.least_squares import (
     hac_covariance,
     integrated_autocorrelation,
 )
-from calib.estimators.matrix import ESTIMATORS, CellResult, run_cell, summarize, table
+from calib.estimators.matrix import (
+    ESTIMATORS,
+    MIN_SLOW_S_EACH_WAY,
+    CellResult,
+    run_cell,
+    summarize,
+    table,
+)
 from calib.estimators.parameters import ESTIMATED
 from calib.model.params import ParameterFile, PlantParams, load_params
 from calib.sim.breakaway_test import breakaway_runs
@@ -524,6 +531,7 @@ def mismatch_matrix(seeds: int, processes: int, estimators: tuple[str, ...]) -> 
         slide.append(
             f"| {case.name} | {regime} "
             f"| {100 * min(x['slow_share'] for x in sl):.0f} % "
+            f"| {sum(x['slow_s_each_way'] < MIN_SLOW_S_EACH_WAY for x in sl)} "
             f"| {100 * np.mean([x['stuck_share'] for x in sl]):.1f} % "
             f"| {np.mean([x['stops_per_s'] for x in sl]):.1f} "
             f"| {max(x['stops_per_s'] for x in sl):.1f} |"
@@ -545,11 +553,14 @@ def mismatch_matrix(seeds: int, processes: int, estimators: tuple[str, ...]) -> 
         "",
         "Slow sliding per cell, from the truth columns (`slow_sliding`): the smallest share "
         "of sliding time below 0.006 rad/s over the seeds (the issue asks for 20 % or "
-        "more), the mean stuck share and stops per second on the slow plateaus (mean, "
-        "largest seed).",
+        f"more), the seeds that slide slowly less than {MIN_SLOW_S_EACH_WAY:g} s one way "
+        "(`matrix.MIN_SLOW_S_EACH_WAY`: one direction cannot separate the two worms' "
+        "Stribeck excesses; mu_s and epsilon need not be identified there), the mean "
+        "stuck share and stops per second on the slow plateaus (mean, largest seed).",
         "",
-        "| cell | slow sliding | min slow share | stuck share | stops/s | max stops/s |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| cell | slow sliding | min slow share | one-way seeds | stuck share | stops/s "
+        "| max stops/s |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
         *slide,
         "",
         "Per estimator, parameter and cell: identified fraction, mean and largest error "

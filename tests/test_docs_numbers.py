@@ -96,7 +96,9 @@ def test_validation_criteria_quoted_in_calibrate_md():
         option_default("calibrate", "--draws")
     )
     band = float(find(r"speed band \(Stribeck below ([0-9.]+) rad/s", cal))
-    assert band == constant("calib/validation/data_gate.py", "STRIBECK_SPEED")
+    from calib.validation.data_gate import STRIBECK_SPEED as GATE_STRIBECK
+
+    assert band == GATE_STRIBECK
 
 
 # --------------------------------------------------------------------------- recalibrate

@@ -18,11 +18,13 @@ import pytest
 
 from calib.estimators.least_squares import LeastSquaresEstimator, hac_covariance
 from calib.estimators.parameters import ESTIMATED
-from calib.model.params import ParameterFile, PlantParams
+from calib.model.params import ParameterFile, PlantParams, load_params
 from calib.sim.breakaway_test import breakaway_runs
 from calib.sim.config import SimConfig
+from calib.sim.mismatch import Mismatch, operation_profile
 from calib.sim.profiles import excitation
 from calib.sim.simulate import simulate
+from tests.conftest import DATASETS
 
 WORN = PlantParams().with_values(mu_s_alpha=0.15, mu_d_alpha=0.125, mu_s_beta=0.176,
                                  mu_d_beta=0.154, C_alpha=0.0013, C_beta=0.0012)  # fmt: skip
@@ -210,6 +212,44 @@ def test_timing_check_adds_the_whole_shift(loose):
         assert abs(shift) > MAX_REL_STD[name] * loose.params_[name], name
 
 
+@pytest.mark.parametrize("worm_counts", [2000, 128_000])
+def test_filter_check_measures_the_encoders_attenuation(worm_counts):
+    """The dampings of a closed-loop log rest on the filtered speed, and the worm
+    encoders' counts in it attenuate them (errors in variables): a filter twice as
+    wide moves them up by 2 to 4 % of their value with 2000-count encoders (nominal
+    matrix cell, seeds 10 and 18, docs/estimators.md "Filter check"), and by under
+    0.7 % with encoders 64 times finer. The whole shift is in the std; the estimate
+    stays the plain fit's."""
+    table1 = load_params(DATASETS / "params" / "paper-table1.yaml")
+    extra = {**table1.controller.extra, "velocity_source": "link",
+             "velocity_cutoff_hz": 40.0, "position_source": "worm"}  # fmt: skip
+    ctrl = dataclasses.replace(
+        table1, controller=dataclasses.replace(table1.controller, extra=extra)
+    )
+    truth = Mismatch().truth(table1.plant)
+    config = SimConfig(link_counts=2**20, worm_counts=worm_counts)
+    res = simulate(truth, ctrl, operation_profile(60.0, 10), 60.0, config, seed=10)
+    est = LeastSquaresEstimator(max_rel_std_of={}, cross_validate=False)
+    est = est.fit([res.run], table1.plant)
+    f = est.diagnostics_["filter"]
+    assert f["sigma_s"] == 2 * est.sigma_s
+    for name in ("C_alpha", "C_beta"):
+        rel = f["shift"][name] / getattr(truth, name)
+        if worm_counts == 2000:
+            assert -0.06 < rel < -0.02, (name, rel)  # measured -4.3 / -4.4 %
+        else:
+            assert abs(rel) < 0.01, (name, rel)  # measured -0.2 / -0.5 %
+        assert f["systematic_std"][name] == abs(f["shift"][name])
+        assert est.std_[name] >= abs(f["shift"][name])
+    plain = LeastSquaresEstimator(filter_check=False, cross_validate=False)
+    plain = plain.fit([res.run], table1.plant)
+    assert plain.identified_["C_alpha"]  # 3.7 % / 1.8 % std: within the dampings' 5 %
+    assert plain.params_["C_alpha"] == est.params_["C_alpha"]
+    assert plain.std_["C_alpha"] < est.std_["C_alpha"]
+    for name in ("mu_s_alpha", "mu_s_beta", "epsilon"):  # a distortion there, not noise
+        assert name not in f["shift"], name
+
+
 def test_ideal_log_has_nothing_to_coarsen(fitted):
     assert fitted.diagnostics_["quantization"]["applied"] is False
 
@@ -279,6 +319,7 @@ def test_consider_covariance_names_the_frozen_parameter():
     est = LeastSquaresEstimator(
         quantization_check=False,
         timing_check=False,
+        filter_check=False,
         cross_validate=False,
         method_bias=False,
         noise_bias=False,

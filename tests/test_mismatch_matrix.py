@@ -18,15 +18,24 @@ has the 20-seed numbers.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from calib.estimators.matrix import EKF_PARAMS, CellResult, failures, run_cell, summarize
+from calib.estimators.least_squares import LeastSquaresEstimator
+from calib.estimators.matrix import (
+    EKF_PARAMS,
+    MIN_SLOW_S_EACH_WAY,
+    CellResult,
+    failures,
+    run_cell,
+    summarize,
+)
 from calib.estimators.parameters import ESTIMATED
 from calib.model.params import ParameterFile, load_params
-from calib.sim.mismatch import MATRIX, SLOW_SPEED, Mismatch
+from calib.sim.mismatch import MATRIX, SLOW_SPEED, Mismatch, operation_log, slow_sliding
 
 PRIOR = Path(__file__).resolve().parents[1] / "datasets" / "params" / "paper-table1.yaml"
 SEEDS = (0, 1)
@@ -92,6 +101,28 @@ def test_mu_ratio_is_the_ratio_against_the_priors(prior_file: ParameterFile) -> 
             got = getattr(t, f"mu_s_{worm}") / getattr(t, f"mu_d_{worm}")
             want = ratio * getattr(p, f"mu_s_{worm}") / getattr(p, f"mu_d_{worm}")
             assert got == pytest.approx(want, rel=1e-12)
+
+
+def test_slow_sliding_one_way_is_refused_with_its_sliding_named(
+    prior_file: ParameterFile,
+) -> None:
+    """Nominal seed 4 slides slowly about 1 s moving + and 12 s moving -: one
+    direction cannot separate the two worms' Stribeck excesses (they enter eq (7)
+    with direction-dependent weights), so least squares refuses mu_s and epsilon and
+    its reason gives the slow sliding it had each way, which tells the user what
+    data to add."""
+    res = operation_log(Mismatch(), prior_file, seed=4)
+    assert slow_sliding(res)["slow_s_each_way"] < MIN_SLOW_S_EACH_WAY
+    # the refusal is made before the checks' refits, which are left out
+    quick = {k: False for k in ("quantization_check", "timing_check", "filter_check")}
+    ls = LeastSquaresEstimator(cross_validate=False, **quick).fit([res.run], prior_file.plant)
+    for name in ("mu_s_alpha", "mu_s_beta", "epsilon"):
+        assert not ls.identified_[name], name
+    found = re.search(r"([\d.]+) s moving \+, ([\d.]+) s moving -", ls.reasons_["mu_s_beta"])
+    assert found, ls.reasons_["mu_s_beta"]
+    plus, minus = float(found[1]), float(found[2])
+    assert min(plus, minus) < MIN_SLOW_S_EACH_WAY < max(plus, minus), (plus, minus)
+    assert "both directions" in ls.reasons_["mu_s_beta"]
 
 
 @pytest.mark.parametrize("case", MATRIX, ids=[c.name for c in MATRIX])

@@ -20,7 +20,7 @@ and the fit is repeated without it (docs/estimators.md).
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -43,7 +43,7 @@ from calib.estimators.parameters import prior_std as default_prior_std
 from calib.estimators.quantization import coarsen
 from calib.estimators.sliding import WINDOW_S, stick_slip
 from calib.io.run import Run
-from calib.model.mechanics import STRIBECK_SPEED
+from calib.model.mechanics import SLOW_SPEED, STRIBECK_SPEED
 from calib.model.params import ParameterFile, PlantParams
 
 ACF_LAGS = 25  # lags (in used samples) of the residual correlation diagnostics
@@ -52,6 +52,8 @@ ACF_LAGS = 25  # lags (in used samples) of the residual correlation diagnostics
 #: half a period (0.83 ms at 600 Hz), the difference between docs/data.md's "held" and
 #: "sampled" torque conventions, the scale of what a rig's logging leaves ambiguous
 TIMING_SHIFT = 0.5
+#: the filter check's width, in multiples of ``sigma_s`` (``_filter_bias``)
+FILTER_FACTOR = 2.0
 
 #: the Stribeck curve's parameters: seen only in slow motion
 STRIBECK = {"mu_s_alpha", "mu_s_beta", "epsilon"}
@@ -155,6 +157,8 @@ class LeastSquaresEstimator(Fitted):
             (calib/estimators/quantization.py).
         timing_check: refit with the angle derivatives ``TIMING_SHIFT`` of a period
             later than the torques and add the shift to the std (``_timing_bias``).
+        filter_check: refit with the filter ``FILTER_FACTOR`` times wider and add the
+            shift to the std (``_filter_bias``).
         method_bias: add the method's bias measured on simulated logs
             (``parameters.METHOD_BIAS``) to the std, as a systematic floor.
         timing_shift: samples by which the angle derivatives are moved later (the
@@ -173,6 +177,7 @@ class LeastSquaresEstimator(Fitted):
     cross_validate: bool = True
     quantization_check: bool = True
     timing_check: bool = True
+    filter_check: bool = True
     method_bias: bool = True
     timing_shift: float = 0.0
     noise_bias: bool = True
@@ -189,6 +194,7 @@ class LeastSquaresEstimator(Fitted):
         su, sm, sv, sa = [], [], [], []
         thin: list[float] = []
         dropped: list[float] = []
+        slow_time = np.zeros(2)  # s of usable slow sliding moving + and moving -
         for i, run in enumerate(runs):
             d = run.data
             kin = differentiate(run, prior, self.sigma_s)
@@ -245,6 +251,14 @@ class LeastSquaresEstimator(Fitted):
             else:
                 thin.append(1.0)
             parts.append(x.take(ok))
+            v_ok = np.nan_to_num(thd[ok])
+            per_sample = dt * self.decimate * thin[-1]
+            slow_time += per_sample * np.array(
+                [
+                    np.sum((v_ok > 0) & (v_ok < SLOW_SPEED)),
+                    np.sum((v_ok < 0) & (v_ok > -SLOW_SPEED)),
+                ]
+            )
             idx.append(np.full(int(ok.sum()), i))
             ts.append(d["t"].to_numpy()[ok])
         if len({p.single for p in parts}) > 1:
@@ -255,6 +269,7 @@ class LeastSquaresEstimator(Fitted):
         self._thin = float(np.max(thin))  # extra spacing of the kept samples (HAC lags)
         self._period = float(min(r.period for r in runs))  # s, for the HAC lags
         self._stick_slip = dropped  # per run: fraction of slow samples in stick-slip
+        self._slow_time = (float(slow_time[0]), float(slow_time[1]))
         return _Prepared(cat, float(np.median(su)), float(np.median(sm)), float(np.max(sv)),
                          float(np.max(sa)), np.concatenate(idx), np.concatenate(ts))  # fmt: skip
 
@@ -304,6 +319,8 @@ class LeastSquaresEstimator(Fitted):
             self._quantization_bias(runs, prior, frozen)
         if self.timing_check:
             self._timing_bias(runs, prior, frozen)
+        if self.filter_check:
+            self._filter_bias(runs, prior, frozen)
         if self.method_bias:
             self._method_bias()
         if self.cross_validate:
@@ -371,8 +388,8 @@ class LeastSquaresEstimator(Fitted):
             frozen.add(n)
             hint = ""
             if n in STRIBECK:
-                hint = (" (needs steady sliding below 0.006 rad/s, or a breakaway test"
-                        f"{self._stick_slip_note()})")  # fmt: skip
+                hint = (" (needs steady sliding below 0.006 rad/s in both directions, or a "
+                        f"breakaway test{self._slow_note()}{self._stick_slip_note()})")  # fmt: skip
             self.reasons_[n] = f"{why}: the data do not pin it down{hint}"
             estimate = estimate.with_values(**{n: getattr(prior, n)})
             if n in STRIBECK and prep.samples.theta_dot.size:
@@ -472,6 +489,16 @@ class LeastSquaresEstimator(Fitted):
         self._noise_pull = dict(zip(names, b.tolist(), strict=True))
         return cov + np.outer(b, b)
 
+    def _slow_note(self) -> str:
+        """'; slow sliding used: X s moving +, Y s moving -': the data's slow sliding.
+
+        The two worms' Stribeck excesses enter eq (7) with weights that depend on the
+        direction of motion, so slow sliding one way alone cannot separate them
+        (docs/estimators.md, "mu_s, epsilon not identified on some seeds").
+        """
+        plus, minus = self._slow_time
+        return f"; slow steady sliding used: {plus:.1f} s moving +, {minus:.1f} s moving -"
+
     def _stick_slip_note(self) -> str:
         """'; slow motion stick-slipped in X % ...' when stick-slip windows were dropped."""
         worst = max(self._stick_slip, default=0.0)
@@ -488,8 +515,8 @@ class LeastSquaresEstimator(Fitted):
             self.diagnostics_["quantization"] = {"applied": False, "why": "no quantized encoder"}
             return
         ref = dataclasses.replace(
-            self, quantization_check=False, timing_check=False, cross_validate=False,
-            method_bias=False, frozen=tuple(sorted(frozen)),
+            self, quantization_check=False, timing_check=False, filter_check=False,
+            cross_validate=False, method_bias=False, frozen=tuple(sorted(frozen)),
         )  # fmt: skip
         other = ref.fit([r for r, _ in coarse], prior)
         shift, systematic = {}, {}
@@ -528,14 +555,49 @@ class LeastSquaresEstimator(Fitted):
         ``TIMING_SHIFT`` of a period later and add the whole shift as a
         systematic std.
         """
+        shift, systematic = self._refit_shift(runs, prior, frozen, timing_shift=TIMING_SHIFT)
+        self.diagnostics_["timing"] = {"shift_samples": TIMING_SHIFT, "shift": shift,
+                                       "systematic_std": systematic}  # fmt: skip
+
+    def _filter_bias(self, runs: Sequence[Run], prior: PlantParams, frozen: set[str]) -> None:
+        """Add the estimate's sensitivity to the differentiating filter's width to its std.
+
+        The encoders' counts are noise in the filtered speed and acceleration, and
+        that noise attenuates the coefficients it multiplies (errors in variables):
+        the dampings of a closed-loop log move from -15.6 % at ``sigma_s / 2`` to
+        -4.6 % at ``sigma_s`` and -2.7 % at ``2 sigma_s`` (docs/estimators.md,
+        "Filter check"). The white-noise pull (``_regressor_noise``) misses a count pattern
+        the controller puts into the motion. So refit with the filter
+        ``FILTER_FACTOR`` times wider and add the whole shift as a systematic std:
+        a parameter that depends on an arbitrary filter width is not known better
+        than that dependence. Not the Stribeck curve's (``STRIBECK``): on slow, curved
+        friction a wider filter distorts the signal itself (ideal sensors, no noise at
+        all: ``mu_s`` -21 %, ``epsilon`` +10 %), which says nothing of the noise.
+        """
+        wide = FILTER_FACTOR * self.sigma_s
+        # the same parameters free, whatever their std there: a parameter the refit
+        # froze would move the others by the prior's error, not by the filter
+        shift, systematic = self._refit_shift(
+            runs, prior, frozen, STRIBECK, sigma_s=wide, max_rel_std=np.inf, max_rel_std_of={}
+        )
+        self.diagnostics_["filter"] = {"sigma_s": wide, "shift": shift,
+                                       "systematic_std": systematic}  # fmt: skip
+
+    def _refit_shift(self, runs: Sequence[Run], prior: PlantParams, frozen: set[str],
+                     skip: Iterable[str] = (), **change: Any) -> tuple[dict, dict]:  # fmt: skip
+        """Refit with ``change`` and add each identified parameter's shift to its std
+        (but those in ``skip``).
+
+        Returns the shift per identified parameter (None where the refit lost it)
+        and the systematic std added (the whole shift, uncorrelated with the rest).
+        """
         other = dataclasses.replace(
-            self, timing_shift=TIMING_SHIFT, quantization_check=False, timing_check=False,
-            cross_validate=False, method_bias=False,
-            frozen=tuple(sorted(frozen)),
+            self, quantization_check=False, timing_check=False, filter_check=False,
+            cross_validate=False, method_bias=False, frozen=tuple(sorted(frozen)), **change,
         ).fit(runs, prior)  # fmt: skip
         shift, systematic = {}, {}
         for n in ESTIMATED:
-            if not self.identified_[n]:
+            if not self.identified_[n] or n in skip:
                 continue
             if not other.identified_[n]:
                 shift[n] = None
@@ -547,8 +609,7 @@ class LeastSquaresEstimator(Fitted):
             for k, n in enumerate(self.cov_names_):
                 if n in systematic:
                     self.cov_[k, k] += systematic[n] ** 2
-        self.diagnostics_["timing"] = {"shift_samples": TIMING_SHIFT, "shift": shift,
-                                       "systematic_std": systematic}  # fmt: skip
+        return shift, systematic
 
     def _nothing(self, prior: PlantParams, frozen: set[str],
                  prep: _Prepared) -> tuple[_Prepared, set[str]]:  # fmt: skip

@@ -47,6 +47,7 @@ from calib.estimators.least_squares import (
 from calib.estimators.parameters import BOUNDS, ESTIMATED
 from calib.io.run import Run
 from calib.model import mechanics
+from calib.model.mechanics import SLOW_SPEED
 from calib.model.params import PlantParams
 from calib.sim import kernel as kn
 from calib.sim.simulate import plant_vector
@@ -195,7 +196,7 @@ MAX_RESIDUAL_VAR = 4.0
 REJECT_NFEV = 6
 
 #: link speed (rad/s) below which friction is on the Stribeck curve (docs/model.md)
-STRIBECK_SPEED = 0.006
+STRIBECK_SPEED = SLOW_SPEED
 
 
 def _monotone(x: NDArray[np.float64]) -> int:
@@ -547,6 +548,7 @@ class OutputErrorEstimator(Fitted):
                 reference = LeastSquaresEstimator(
                     quantization_check=False,
                     timing_check=False,
+                    filter_check=False,
                     cross_validate=False,
                     method_bias=False,
                 ).fit(runs, prior)

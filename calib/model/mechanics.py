@@ -24,6 +24,9 @@ FloatOrArray = float | NDArray[np.float64]
 #: rad/s of link speed above which the Stribeck excess of Table 1's curve is below
 #: 0.5 % of mu_d: "sliding at mu_d" for the estimators and the validation criteria
 STRIBECK_SPEED = 0.011
+#: rad/s of link speed below which sliding is "slow", in the Stribeck region where
+#: mu_s and epsilon are seen (docs/model.md; issue 13's "below 0.006 rad/s")
+SLOW_SPEED = 0.006
 
 
 def mu_stribeck(v: ArrayLike, mu_s: float, mu_d: float, epsilon: float, gamma: float):

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.io.run import Run
+from calib.model.mechanics import SLOW_SPEED
 from calib.model.params import ParameterFile, PlantParams
 from calib.sim.config import SimConfig
 from calib.sim.examples import WORN
@@ -171,8 +172,9 @@ def operation_log(
     return dataclasses.replace(res, run=skew_torques(res.run, case.timing_skew))
 
 
-#: slow sliding (|theta_dot| below this, rad/s): the Stribeck region of the issue
-SLOW_SPEED = 0.006
+#: true link speed (rad/s) from which sliding is usable by the estimators (least
+#: squares' ``min_speed``: slower, the encoders count too seldom)
+MIN_SLOW = 0.001
 #: true link speed (rad/s) below which the plant is stuck (stiction holds it at 0)
 STUCK_SPEED = 1e-7
 
@@ -185,17 +187,23 @@ def slow_sliding(res: SimResult) -> dict[str, float]:
     of the user's torque (constant, 0.1 to 0.6 N m, after their first 0.3 s):
     ``stuck_share``, the fraction of time the link is stuck, and ``stops_per_s``,
     how often it stalls (sliding -> stuck; each stall is followed by a restart or
-    the plateau's end). Steady sliding: no stops.
+    the plateau's end). Steady sliding: no stops. ``slow_s_each_way``: the shorter
+    of the two directions' slow sliding time, s (true speed from ``MIN_SLOW`` to
+    ``SLOW_SPEED``): the two worms' Stribeck excesses need both directions.
     """
     tu = res.truth["tau_u_true"].to_numpy()
     v = np.abs(res.truth["theta_dot_true"].to_numpy())
     period = float(np.median(np.diff(res.run.data["t"].to_numpy())))
     moving = v > STUCK_SPEED
     slow_share = float(np.sum(moving & (v < SLOW_SPEED)) / max(np.sum(moving), 1))
+    signed = res.truth["theta_dot_true"].to_numpy()
+    band = (v >= MIN_SLOW) & (v < SLOW_SPEED)
+    each_way = float(min(np.sum(band & (signed > 0)), np.sum(band & (signed < 0))) * period)
     const = np.r_[False, np.abs(np.diff(tu)) < 1e-12] & (np.abs(tu) > 0.1) & (np.abs(tu) < 0.6)
     idx = np.flatnonzero(const)
     if idx.size == 0:
-        return {"slow_share": slow_share, "stuck_share": float("nan"), "stops_per_s": float("nan")}
+        return {"slow_share": slow_share, "slow_s_each_way": each_way,
+                "stuck_share": float("nan"), "stops_per_s": float("nan")}  # fmt: skip
     start = np.r_[True, np.diff(idx) > 1]
     first = np.flatnonzero(start)[np.cumsum(start) - 1]
     use = idx[(np.arange(idx.size) - first) * period > 0.3]
@@ -203,6 +211,7 @@ def slow_sliding(res: SimResult) -> dict[str, float]:
     stops = np.sum(stuck[1:] & ~stuck[:-1] & (np.diff(use) == 1))
     return {
         "slow_share": slow_share,
+        "slow_s_each_way": each_way,
         "stuck_share": float(stuck.mean()) if use.size else float("nan"),
         "stops_per_s": float(stops / max(use.size * period, period)),
     }

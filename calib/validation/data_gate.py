@@ -64,12 +64,13 @@ from calib.estimators.least_squares import (
 )
 from calib.estimators.sliding import stick_slip
 from calib.io.run import Run
+from calib.model.mechanics import SLOW_SPEED
 from calib.model.params import PlantParams
 from calib.sim.config import ControlExtras
 
 HOLDOUT = 0.3  # fraction of each segment held out of the fit (its end)
 MIN_SPLIT_SAMPLES = 200  # a shorter segment is not split: it all goes to the fit
-STRIBECK_SPEED = 0.006  # rad/s of link speed: the Stribeck region below (docs/model.md)
+STRIBECK_SPEED = SLOW_SPEED  # rad/s of link speed: the Stribeck region below (docs/model.md)
 TRANSIENT_ACCEL = 0.02  # rad/s^2: |theta_ddot| above which a sample is a transient
 MIN_SPEED = 0.001  # rad/s: slowest sample the gate uses (the fit's is 0.004)
 Z = 4.0  # statistical level, standard errors
