@@ -73,7 +73,7 @@ from calib.estimators.least_squares import (
     integrated_autocorrelation,
 )
 from calib.estimators.matrix import ESTIMATORS, CellResult, run_cell, summarize, table
-from calib.estimators.parameters import ESTIMATED
+from calib.estimators.parameters import ESTIMATED, EXCESS_OVER
 from calib.model.params import ParameterFile, PlantParams, load_params
 from calib.sim.breakaway_test import breakaway_runs
 from calib.sim.mismatch import MATRIX
@@ -236,17 +236,12 @@ def speed(repeats: int) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------- Cramer-Rao
-def _free_names(free: list[str]) -> list[str]:
-    """The estimator's free vector: mu_s is carried as dmu = mu_s - mu_d."""
-    return [f"dmu_{n[5:]}" if n.startswith("mu_s_") else n for n in free]
-
-
 def _to_plant_keys(cov: np.ndarray, names: list[str]) -> np.ndarray:
-    """Covariance of the free vector -> plant keys (mu_s = mu_d + dmu), as ``_store``."""
+    """Covariance of the free vector -> plant keys (mu_s = mu_d + excess), as ``_store``."""
     t = np.eye(len(names))
     for k, n in enumerate(names):
-        if n.startswith("dmu_") and f"mu_d_{n[4:]}" in names:
-            t[k, names.index(f"mu_d_{n[4:]}")] = 1.0
+        if n in EXCESS_OVER and EXCESS_OVER[n] in names:
+            t[k, names.index(EXCESS_OVER[n])] = 1.0
     return t @ cov @ t.T
 
 
@@ -310,10 +305,10 @@ def cramer_rao(runs, free: list[str], est: LeastSquaresEstimator | None = None) 
     mask = ok & (np.abs(r_all) < 4.0 * spread)
     x = allx.take(mask)
     sigma = est._sigma(truth, prep, terms(truth, x))
-    names = _free_names(free)
+    names = list(free)  # the estimator's free vector: mu_s carried as mu_s - mu_d
     x0 = np.array([
-        getattr(truth, f"mu_s_{n[4:]}") - getattr(truth, f"mu_d_{n[4:]}")
-        if n.startswith("dmu_") else getattr(truth, n)
+        getattr(truth, n) - getattr(truth, EXCESS_OVER[n]) if n in EXCESS_OVER
+        else getattr(truth, n)
         for n in names
     ])  # fmt: skip
 
@@ -362,7 +357,7 @@ def cramer_rao(runs, free: list[str], est: LeastSquaresEstimator | None = None) 
 
     lags = int(np.ceil(4 * est.sigma_s * 600.0 / est.decimate))
     hac = _to_plant_keys(hac_covariance(jac, r0, lags), names)
-    keys = [f"mu_s_{k[4:]}" if k.startswith("dmu_") else k for k in names]
+    keys = names
     return {
         "var": {k: float(cov[i, i]) for i, k in enumerate(keys)},
         "var_gls": {k: float(gls[i, i]) for i, k in enumerate(keys)},

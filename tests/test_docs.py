@@ -146,7 +146,7 @@ def test_table1_is_the_code_and_the_shipped_file():
                                                    "link_compliance")]  # fmt: skip
     assert keys == table1
     shipped = load_params(SHIPPED).plant
-    units = code_constant("calib/report/inputs.py", "UNITS")
+    units = code_constant("calib/model/params.py", "PLANT_UNITS")
     for key, _paper, value, u in rows:
         assert float(value) == getattr(P, key), key  # the paper's digits, exactly
         assert float(value) == getattr(shipped, key), key
@@ -268,7 +268,7 @@ def test_parameter_keys_and_units():
         else:
             expected.append(f"controller.{k}")
     assert sorted(rows) == sorted(expected)
-    units = code_constant("calib/report/inputs.py", "UNITS")
+    units = code_constant("calib/model/params.py", "PLANT_UNITS")
     for key in PLANT_KEYS:
         assert rows[f"plant.{key}"][0] == unit(units[key]), key
     assert find(r"its name defaults to `(\w+)`", DATA) == DEFAULT_NODE

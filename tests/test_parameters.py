@@ -11,6 +11,7 @@ import pytest
 from calib.estimators.parameters import (
     BOUNDS,
     ESTIMATED,
+    EXCESS_OVER,
     MAX_REL_STD,
     METHOD_BIAS,
     PARAMETERS,
@@ -19,7 +20,7 @@ from calib.estimators.parameters import (
     parameters,
     prior_std,
 )
-from calib.model.params import ParameterFile, PlantParams
+from calib.model.params import PLANT_KEYS, PLANT_UNITS, ParameterFile, PlantParams
 
 
 def test_the_tables_are_views_of_the_records():
@@ -30,6 +31,8 @@ def test_the_tables_are_views_of_the_records():
         assert BOUNDS[n] == (p.lower, p.upper) and METHOD_BIAS[n] == p.method_bias
         assert PRIOR_REL[n] == p.prior_rel and MAX_REL_STD.get(n) == p.max_rel_std
         assert math.isnan(p.value) and not p.frozen  # the table holds no file's values
+        assert p.unit == PLANT_UNITS[n]  # one unit table, the file's
+        assert EXCESS_OVER.get(n) == p.fitted_as_excess_over
     with pytest.raises(dataclasses.FrozenInstanceError):
         PARAMETERS["epsilon"].lower = 0.0  # type: ignore[misc]
 
@@ -42,3 +45,13 @@ def test_a_file_gives_each_record_its_value_and_prior_std():
         assert isinstance(p, Parameter) and p.value == getattr(pf.plant, n)
         assert p.prior_std == std[n] and p.frozen == (n == "J_theta")
     assert got["epsilon"].prior_std == pytest.approx(0.5 * pf.plant.epsilon)
+
+
+def test_every_plant_key_has_one_unit():
+    assert tuple(PLANT_UNITS) == PLANT_KEYS
+
+
+def test_mu_s_is_fitted_as_its_excess_over_mu_d():
+    """The least-squares reparametrisation (mu_s = mu_d + excess >= 0) is the records' data."""
+    assert EXCESS_OVER == {"mu_s_alpha": "mu_d_alpha", "mu_s_beta": "mu_d_beta"}
+    assert set(EXCESS_OVER.values()) <= set(ESTIMATED)

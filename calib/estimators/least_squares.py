@@ -38,7 +38,7 @@ from calib.estimators.diagnostics import (
 )
 from calib.estimators.equation import Samples, contact_ok, terms
 from calib.estimators.fitted import Fitted
-from calib.estimators.parameters import BOUNDS, ESTIMATED, MAX_REL_STD, METHOD_BIAS
+from calib.estimators.parameters import BOUNDS, ESTIMATED, EXCESS_OVER, MAX_REL_STD, METHOD_BIAS
 from calib.estimators.parameters import prior_std as default_prior_std
 from calib.estimators.quantization import coarsen
 from calib.estimators.sliding import WINDOW_S, stick_slip
@@ -55,6 +55,9 @@ TIMING_SHIFT = 0.5
 
 #: the Stribeck curve's parameters: seen only in slow motion
 STRIBECK = {"mu_s_alpha", "mu_s_beta", "epsilon"}
+
+#: bounds of a parameter fitted as its excess over another (``EXCESS_OVER``: mu_s - mu_d)
+EXCESS_BOUNDS = (0.0, 0.3)
 
 #: parameters of the beta worm, absent on a single-worm rig
 BETA = ("mu_s_beta", "mu_d_beta", "J_beta", "C_beta")
@@ -261,18 +264,14 @@ class LeastSquaresEstimator(Fitted):
     # ------------------------------------------------------------------ model
     @staticmethod
     def _plant(prior: PlantParams, names: list[str], x: NDArray[np.float64]) -> PlantParams:
-        """Free vector -> plant. mu_s is carried as mu_s - mu_d >= 0."""
+        """Free vector -> plant. An ``EXCESS_OVER`` parameter (mu_s) is carried as its
+        excess over the other (mu_s - mu_d >= 0)."""
         v = dict(zip(names, x, strict=True))
-        values = {}
-        for n, val in v.items():
-            if n.startswith("dmu_"):
-                continue
-            values[n] = float(val)
+        values = {n: float(val) for n, val in v.items() if n not in EXCESS_OVER}
         base = prior.with_values(**values)
-        for worm in ("alpha", "beta"):
-            key = f"dmu_{worm}"
-            if key in v:
-                values[f"mu_s_{worm}"] = getattr(base, f"mu_d_{worm}") + float(v[key])
+        for n, over in EXCESS_OVER.items():
+            if n in v:
+                values[n] = getattr(base, over) + float(v[n])
         return prior.with_values(**values)
 
     def _sigma(self, p: PlantParams, prep: _Prepared, tt: dict[str, NDArray]) -> NDArray:
@@ -352,9 +351,9 @@ class LeastSquaresEstimator(Fitted):
             for n in [] if worst else free:
                 value = getattr(estimate, n)
                 lo, hi = BOUNDS[n]
-                if n.startswith("mu_s_"):  # carried as mu_s - mu_d in [0, 0.3]
-                    lo, hi = 0.0, 0.3
-                    value = value - getattr(estimate, "mu_d_" + n[5:])
+                if n in EXCESS_OVER:  # carried as mu_s - mu_d in EXCESS_BOUNDS
+                    lo, hi = EXCESS_BOUNDS
+                    value = value - getattr(estimate, EXCESS_OVER[n])
                 tol = 1e-4 * (hi - lo)  # trf stays strictly inside: "on" = within 1e-4
                 at_bound = value <= lo + tol or value >= hi - tol
                 if at_bound:  # the Jacobian's std means nothing on a bound
@@ -391,10 +390,7 @@ class LeastSquaresEstimator(Fitted):
         self._store(estimate, prior, cov, names, std, frozen, prep, mask, resid_var, sol)
         self.diagnostics_["consider"] = consider
         if self.noise_bias:
-            self.diagnostics_["regressor_noise"] = {
-                ("mu_s_" + n[4:] if n.startswith("dmu_") else n): v
-                for n, v in self._noise_pull.items()
-            }
+            self.diagnostics_["regressor_noise"] = dict(self._noise_pull)
         return prep, frozen
 
     def _consider(self, est: PlantParams, prior: PlantParams, names: list[str], frozen: set[str],
@@ -580,21 +576,18 @@ class LeastSquaresEstimator(Fitted):
                 "trained_on": len(train.samples)}  # fmt: skip
 
     def _solve(self, start: PlantParams, prior: PlantParams, free: list[str], prep: _Prepared):
-        names = [f"dmu_{n[5:]}" if n.startswith("mu_s_") else n for n in free]
+        names = list(free)  # plant keys; an EXCESS_OVER one's coordinate is its excess
         x0 = []
         lo, hi = [], []
-        for n, full in zip(names, free, strict=True):
-            if n.startswith("dmu_"):
-                worm = n[4:]
-                x0.append(
-                    max(getattr(start, f"mu_s_{worm}") - getattr(start, f"mu_d_{worm}"), 1e-4)
-                )
-                lo.append(0.0)
-                hi.append(0.3)
+        for n in names:
+            if n in EXCESS_OVER:
+                x0.append(max(getattr(start, n) - getattr(start, EXCESS_OVER[n]), 1e-4))
+                lo.append(EXCESS_BOUNDS[0])
+                hi.append(EXCESS_BOUNDS[1])
             else:
-                x0.append(getattr(start, full))
-                lo.append(BOUNDS[full][0])
-                hi.append(BOUNDS[full][1])
+                x0.append(getattr(start, n))
+                lo.append(BOUNDS[n][0])
+                hi.append(BOUNDS[n][1])
         x0 = np.clip(np.array(x0), np.array(lo) + 1e-12, np.array(hi) - 1e-12)
         scale = np.maximum(np.abs(x0), 1e-6)
         mask = np.ones(len(prep.samples), dtype=bool)
@@ -631,15 +624,14 @@ class LeastSquaresEstimator(Fitted):
 
     @staticmethod
     def _std(est: PlantParams, cov: NDArray, names: list[str]) -> dict[str, float]:
-        """Std per plant key; mu_s = mu_d + dmu carries both variances and their covariance."""
+        """Std per plant key; mu_s = mu_d + excess carries both variances and their covariance."""
         i = {n: k for k, n in enumerate(names)}
         out = {}
         for n in names:
-            if n.startswith("dmu_"):
-                worm = n[4:]
-                a, b = i[n], i.get(f"mu_d_{worm}")
+            if n in EXCESS_OVER:
+                a, b = i[n], i.get(EXCESS_OVER[n])
                 var = cov[a, a] + (cov[b, b] + 2 * cov[a, b] if b is not None else 0.0)
-                out[f"mu_s_{worm}"] = float(np.sqrt(max(var, 0.0)))
+                out[n] = float(np.sqrt(max(var, 0.0)))
             else:
                 out[n] = float(np.sqrt(max(cov[i[n], i[n]], 0.0)))
         return out
@@ -649,12 +641,12 @@ class LeastSquaresEstimator(Fitted):
         self.identified_ = {n: n not in frozen for n in ESTIMATED}
         self.std_ = {n: (std.get(n, float("nan")) if self.identified_[n] else float("nan"))
                      for n in ESTIMATED}  # fmt: skip
-        # covariance in plant keys (mu_s = mu_d + dmu): linear map T from the free vector
-        keys = [f"mu_s_{n[4:]}" if n.startswith("dmu_") else n for n in names]
+        # covariance in plant keys (mu_s = mu_d + excess): linear map T from the free vector
+        keys = list(names)
         t = np.eye(len(names))
         for k, n in enumerate(names):
-            if n.startswith("dmu_") and f"mu_d_{n[4:]}" in names:
-                t[k, names.index(f"mu_d_{n[4:]}")] = 1.0
+            if n in EXCESS_OVER and EXCESS_OVER[n] in names:
+                t[k, names.index(EXCESS_OVER[n])] = 1.0
         self.cov_ = t @ cov @ t.T
         self.cov_names_ = keys
         x = prep.samples.take(mask)

@@ -2,7 +2,7 @@
 prior uncertainty (as mujoco.sysid keeps a record per parameter).
 
 ``PARAMETERS`` is the one table; ``ESTIMATED``, ``BOUNDS``, ``METHOD_BIAS``,
-``MAX_REL_STD`` and ``PRIOR_REL`` are views of it for the estimators.
+``MAX_REL_STD``, ``PRIOR_REL`` and ``EXCESS_OVER`` are views of it for the estimators.
 """
 
 from __future__ import annotations
@@ -10,8 +10,9 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Any
 
-from calib.model.params import ParameterFile
+from calib.model.params import PLANT_UNITS, ParameterFile
 
 
 @dataclass(frozen=True)
@@ -20,7 +21,7 @@ class Parameter:
 
     Attributes:
         name: the plant key.
-        unit: its SI unit (``1``: dimensionless).
+        unit: its SI unit (``-``: dimensionless), ``PLANT_UNITS`` of the key.
         lower, upper: its physical bounds, in ``unit``.
         method_bias: the estimate's systematic floor relative to the value
             (``METHOD_BIAS``, below).
@@ -31,6 +32,9 @@ class Parameter:
         value: its value in a given file (NaN in the table: no file).
         prior_std: its std before the data, in ``unit`` (NaN in the table).
         frozen: kept at ``value`` by the fit.
+        fitted_as_excess_over: the parameter the fit carries this one above: it fits
+            ``self - that`` (>= 0), so that mu_s >= mu_d holds by construction; None:
+            fitted as itself.
     """
 
     name: str
@@ -43,6 +47,7 @@ class Parameter:
     value: float = float("nan")
     prior_std: float = float("nan")
     frozen: bool = False
+    fitted_as_excess_over: str | None = None
 
     @property
     def bounds(self) -> tuple[float, float]:
@@ -68,18 +73,22 @@ class Parameter:
 #: ``prior_rel``: a value never calibrated (Table 1, a datasheet) is known to about
 #: 20 %; epsilon, the Stribeck speed, only to its order of magnitude (issue 13,
 #: deliverable 3). Geometry (r_*, gamma) is known and fixed: not in the table.
+def _record(name: str, lower: float, upper: float, **kw: Any) -> Parameter:
+    return Parameter(name, PLANT_UNITS[name], lower, upper, **kw)  # the unit: one table
+
+
 PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
-    Parameter("mu_s_alpha", "1", 0.01, 0.6, method_bias=0.05),
-    Parameter("mu_s_beta", "1", 0.01, 0.6, method_bias=0.05),
-    Parameter("mu_d_alpha", "1", 0.01, 0.6, method_bias=0.0),
-    Parameter("mu_d_beta", "1", 0.01, 0.6, method_bias=0.0),
-    Parameter("epsilon", "m/s", 1e-5, 0.02, method_bias=0.04, prior_rel=0.50),
-    Parameter("J_theta", "kg m^2", 0.0, 1.0, method_bias=0.10),
-    Parameter("J_alpha", "kg m^2", 0.0, 0.05, method_bias=0.001),
-    Parameter("J_beta", "kg m^2", 0.0, 0.05, method_bias=0.001),
-    Parameter("C_theta", "N m s/rad", 0.0, 1.0, method_bias=0.15),
-    Parameter("C_alpha", "N m s/rad", 0.0, 0.05, method_bias=0.0, max_rel_std=0.05),
-    Parameter("C_beta", "N m s/rad", 0.0, 0.05, method_bias=0.0, max_rel_std=0.05),
+    _record("mu_s_alpha", 0.01, 0.6, method_bias=0.05, fitted_as_excess_over="mu_d_alpha"),
+    _record("mu_s_beta", 0.01, 0.6, method_bias=0.05, fitted_as_excess_over="mu_d_beta"),
+    _record("mu_d_alpha", 0.01, 0.6, method_bias=0.0),
+    _record("mu_d_beta", 0.01, 0.6, method_bias=0.0),
+    _record("epsilon", 1e-5, 0.02, method_bias=0.04, prior_rel=0.50),
+    _record("J_theta", 0.0, 1.0, method_bias=0.10),
+    _record("J_alpha", 0.0, 0.05, method_bias=0.001),
+    _record("J_beta", 0.0, 0.05, method_bias=0.001),
+    _record("C_theta", 0.0, 1.0, method_bias=0.15),
+    _record("C_alpha", 0.0, 0.05, method_bias=0.0, max_rel_std=0.05),
+    _record("C_beta", 0.0, 0.05, method_bias=0.0, max_rel_std=0.05),
 )}  # fmt: skip
 
 #: the plant keys the estimators may change
@@ -90,6 +99,10 @@ MAX_REL_STD: dict[str, float] = {
     n: p.max_rel_std for n, p in PARAMETERS.items() if p.max_rel_std is not None
 }
 PRIOR_REL: dict[str, float] = {n: p.prior_rel for n, p in PARAMETERS.items()}
+#: parameter -> the one it is fitted in excess of (mu_s_alpha -> mu_d_alpha)
+EXCESS_OVER: dict[str, str] = {
+    n: p.fitted_as_excess_over for n, p in PARAMETERS.items() if p.fitted_as_excess_over
+}
 
 
 def prior_std(param_file: ParameterFile) -> dict[str, float]:

@@ -79,12 +79,9 @@ MAX_STD = 1000.0
 
 @dataclass(frozen=True)
 class PlantParams:
-    """Plant parameters (SI), names as in docs/model.md / docs/data.md.
-
-    Inertias in kg m^2, dampings in N m s/rad, radii in m, ``gamma`` in rad,
-    friction coefficients dimensionless, ``epsilon`` in m/s, ``backlash`` in
-    rad at the link, ``end_float_compliance`` in rad/(N m) at the link,
-    ``link_compliance`` in m of tool-tip travel per N at the tip.
+    """Plant parameters (SI), names as in docs/model.md / docs/data.md; each key's unit
+    is ``PLANT_UNITS`` (``backlash`` at the link, ``end_float_compliance`` at the link,
+    ``link_compliance`` in m of tool-tip travel per N at the tip).
     """
 
     J_theta: float = 0.062833
@@ -125,6 +122,29 @@ class PlantParams:
 
 
 PLANT_KEYS: tuple[str, ...] = tuple(f.name for f in fields(PlantParams))
+
+#: each plant key's SI unit (``-``: dimensionless), as docs/data.md lists them: the one
+#: table (the estimators' ``Parameter`` records and the report's parameter table read it)
+PLANT_UNITS: dict[str, str] = {
+    "J_theta": "kg m^2",
+    "J_alpha": "kg m^2",
+    "J_beta": "kg m^2",
+    "C_theta": "N m s/rad",
+    "C_alpha": "N m s/rad",
+    "C_beta": "N m s/rad",
+    "r_theta": "m",
+    "r_alpha": "m",
+    "r_beta": "m",
+    "gamma": "rad",
+    "mu_s_alpha": "-",
+    "mu_s_beta": "-",
+    "mu_d_alpha": "-",
+    "mu_d_beta": "-",
+    "epsilon": "m/s",
+    "backlash": "rad",
+    "end_float_compliance": "rad/(N m)",
+    "link_compliance": "m/N",
+}
 
 
 @dataclass(frozen=True)

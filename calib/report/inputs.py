@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from calib.model.params import PLANT_KEYS
+from calib.model.params import PLANT_KEYS, PLANT_UNITS
 from calib.record import MEASURED, Decision
 from calib.report.model import fmt, fmt_interval
 
@@ -17,26 +17,8 @@ if TYPE_CHECKING:
 
 Z95 = 1.959963984540054  # two-sided 95 % point of the standard normal
 GEOMETRY = ("r_theta", "r_alpha", "r_beta", "gamma")
-UNITS = {
-    "J_theta": "kg m²",
-    "J_alpha": "kg m²",
-    "J_beta": "kg m²",
-    "C_theta": "N m s/rad",
-    "C_alpha": "N m s/rad",
-    "C_beta": "N m s/rad",
-    "r_theta": "m",
-    "r_alpha": "m",
-    "r_beta": "m",
-    "gamma": "rad",
-    "mu_s_alpha": "-",
-    "mu_s_beta": "-",
-    "mu_d_alpha": "-",
-    "mu_d_beta": "-",
-    "epsilon": "m/s",
-    "backlash": "rad",
-    "end_float_compliance": "rad/(N m)",
-    "link_compliance": "m/N",
-}
+#: the table's units: the file's (PLANT_UNITS), typeset
+UNITS = {n: u.replace("^2", "²") for n, u in PLANT_UNITS.items()}
 #: docs/model.md / the paper's Table 3: force (N), tip deflection total, end-float, link (m)
 TABLE3 = ((10.0, 0.36e-3, 0.16e-3, 0.20e-3), (20.0, 0.74e-3, 0.32e-3, 0.42e-3))
 
