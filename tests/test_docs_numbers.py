@@ -111,7 +111,7 @@ def test_recalibrate_defaults_and_database_id():
         option_default("recalibrate", "--tracking-threshold")
     )
     app_id = find(r"`PRAGMA application_id` (0x[0-9A-Fa-f]+)", rec)
-    assert int(app_id, 16) == constant("calib/jobs/history.py", "APPLICATION_ID")
+    assert int(app_id, 16) == constant("calib/history.py", "APPLICATION_ID")
 
 
 # --------------------------------------------------------------------------- logs

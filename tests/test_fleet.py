@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 
+from calib.history import History
 from calib.jobs.fleet import (
     EXIT_ATTENTION,
     FleetError,
@@ -29,7 +30,6 @@ from calib.jobs.fleet import (
     report_name,
     run_fleet,
 )
-from calib.jobs.history import History
 from calib.model.params import load_params
 from calib.sim.fleet import write_fleet
 from tests.test_report import chromium, console_errors, render  # noqa: F401  (fixture)

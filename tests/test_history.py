@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from calib.cli.main import app
-from calib.jobs.history import SCHEMA_VERSION, History, HistoryError, JobRecord
+from calib.history import SCHEMA_VERSION, History, HistoryError, JobRecord
 
 runner = CliRunner()
 TABLES = ("jobs", "logs", "estimates", "trajectories", "validations", "param_files")

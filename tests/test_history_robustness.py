@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-import calib.jobs.history as history_mod
+import calib.history as history_mod
 from calib.cli.main import app
-from calib.jobs.history import APPLICATION_ID, History, safe_text
+from calib.history import APPLICATION_ID, History, safe_text
 from calib.jobs.recalibrate import EXIT_BAD_CONFIG, recalibrate
 from tests.conftest import DATASETS
 

@@ -22,10 +22,10 @@ from rosbags.typesys import Stores, get_typestore
 from typer.testing import CliRunner
 
 from calib.cli.main import app
+from calib.history import History
 from calib.io import LogError, Run, TimingWarning, log_sha256, read_run, with_time, write_run
 from calib.io._files import find_logs
 from calib.io.mapping import load_mapping
-from calib.jobs.history import History
 from calib.jobs.recalibrate import recalibrate
 from tests.conftest import DATASETS
 from tests.test_io_ingest import _signals as ingest_signals

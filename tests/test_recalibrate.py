@@ -26,8 +26,8 @@ import pytest
 from typer.testing import CliRunner
 
 from calib.cli.main import app
+from calib.history import History
 from calib.io import write_run
-from calib.jobs.history import History
 from calib.jobs.recalibrate import (
     EXIT_BAD_CONFIG,
     EXIT_LOCKED,
@@ -306,7 +306,7 @@ def test_two_concurrent_jobs_on_one_file_the_second_exits_3(drifted, tmp_path):
 
 _DIE_IN_RECORD = """
 import os, signal, sys
-from calib.jobs import history
+from calib import history
 def die(self, job):  # kill -9 between the file's replacement and the DB transaction
     os.kill(os.getpid(), signal.SIGKILL)
 history.History.record = die

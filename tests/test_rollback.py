@@ -13,7 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from calib.cli.main import app
-from calib.jobs.history import History, JobRecord
+from calib.history import History, JobRecord
 from calib.jobs.lock import job_lock
 from calib.jobs.rollback import EXIT_BAD_CONFIG, EXIT_LOCKED, EXIT_OK, rollback
 from calib.model.params import load_params

@@ -11,7 +11,7 @@ from calib.cli.jobopts import DrawsOpt, EstimatorOpt, JsonOpt, MinChangeOpt, See
 from calib.cli.jsonout import dumps
 from calib.cli.logopts import TimeOpt, mapping_for
 from calib.cli.progress import progress_bar
-from calib.jobs.history import History, HistoryError, default_db
+from calib.history import History, HistoryError, default_db
 from calib.jobs.recalibrate import EXIT_BAD_CONFIG, recalibrate
 from calib.validation.criteria import PAPER_ERROR
 

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from calib.cli.jsonout import dumps
-from calib.jobs.history import default_db
+from calib.history import default_db
 from calib.jobs.rollback import rollback
 
 

@@ -264,7 +264,7 @@ def keep_record(
 ) -> CalibrationResult:
     """Make a job's record (with the database as of the job) and keep it with the job.
 
-    ``history``: the job's open :class:`calib.jobs.history.History`. Returns
+    ``history``: the job's open :class:`calib.history.History`. Returns
     ``result`` with its ``record`` (a new result; ``result`` is left as it was). A
     record that cannot be made leaves the job as it is: ``result`` is returned.
     """

@@ -5,13 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from calib.history import HistoryError, read_only
 from calib.record import CalibrationRecord, RecordInputError
 
 
 def read_history(db: Path, until_job: int | None = None) -> dict[str, Any]:
     """Jobs, batch estimates and trajectories (up to ``until_job``), with ``db``."""
-    from calib.jobs.history import HistoryError, read_only
-
     try:
         rows = read_only(db, until_job)
     except HistoryError as exc:
@@ -22,8 +21,6 @@ def read_history(db: Path, until_job: int | None = None) -> dict[str, Any]:
 
 def record_from_history(db: str | Path, job_id: int | None = None) -> CalibrationRecord:
     """The calibration record kept with job ``job_id`` (default: the latest that has one)."""
-    from calib.jobs.history import HistoryError, read_only
-
     try:
         got = read_only(Path(db), job_id).get("record")
     except HistoryError as exc:

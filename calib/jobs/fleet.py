@@ -35,7 +35,7 @@ from typing import Any
 import yaml
 
 from calib.exitcodes import EXIT_ATTENTION, EXIT_BAD_INPUT, EXIT_CRASHED, EXIT_OK
-from calib.jobs.history import default_db
+from calib.history import default_db
 from calib.jobs.recalibrate import recalibrate
 from calib.validation.criteria import PAPER_ERROR
 

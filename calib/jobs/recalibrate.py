@@ -32,6 +32,7 @@ import numpy as np
 from calib import __version__
 from calib.estimators.least_squares import LeastSquaresEstimator
 from calib.exitcodes import EXIT_BAD_CONFIG, EXIT_LOCKED, EXIT_OK, EXIT_VALIDATION_FAILED
+from calib.history import History, JobRecord
 from calib.io import find_logs, log_sha256, read_run
 from calib.io.errors import LogError
 from calib.io.mapping import Mapping
@@ -45,7 +46,6 @@ from calib.jobs.calibrate import (
     validate_proposal,
     write_proposal,
 )
-from calib.jobs.history import History, JobRecord
 from calib.jobs.lock import job_lock
 from calib.model.params import PlantParams
 from calib.validation.criteria import PAPER_ERROR
@@ -227,7 +227,7 @@ class _Job:
 
 def _job(logs_dir, params, db, mapping, min_change, tracking_threshold, estimator, draws,
          seed, progress, clock, node=None) -> RecalibrationResult:  # fmt: skip
-    from calib.jobs.history import HistoryError
+    from calib.history import HistoryError
 
     started = _stamp(clock())
     current, mp = load_current(params, mapping, node)

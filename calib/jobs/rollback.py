@@ -27,7 +27,7 @@ import yaml
 from calib import __version__
 from calib.atomic import atomic_write_text, numbered_copy
 from calib.exitcodes import EXIT_BAD_CONFIG, EXIT_LOCKED, EXIT_OK
-from calib.jobs.history import History, HistoryError, JobRecord
+from calib.history import History, HistoryError, JobRecord
 from calib.jobs.lock import LockedError, job_lock
 from calib.model.params import ParameterFileError, params_from_yaml_dict
 

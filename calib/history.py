@@ -1,5 +1,8 @@
 """History database of the recalibration job (SQLite, stdlib ``sqlite3``).
 
+Below every package but ``record``: ``calib.jobs`` writes it, ``calib.evidence`` (so the
+report) reads it (:func:`read_only`), without importing the jobs.
+
 Schema version in ``PRAGMA user_version`` (migrations in ``_MIGRATIONS``). One job
 writes everything it decided in one transaction, so a job killed at any point
 leaves either all of its records or none. Tables:
