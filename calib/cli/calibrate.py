@@ -1,4 +1,5 @@
-"""``calib calibrate`` and ``calib validate``: thin layers over calib.jobs / calib.validation."""
+"""``calib calibrate`` and ``calib validate``: thin layers over :func:`calib.calibrate` and
+:func:`calib.validate`."""
 
 from __future__ import annotations
 
@@ -7,21 +8,31 @@ from typing import Annotated, Any, NoReturn
 
 import typer
 
+from calib import (
+    ESTIMATORS,
+    EXIT_BAD_INPUT,
+    EXIT_VALIDATION_FAILED,
+    CalibrationInputError,
+    CalibrationResult,
+    LogError,
+    ParameterFileError,
+    ValidationResult,
+    calibrate,
+    data_gate,
+    figures_text,
+    file_covariance,
+    has_user,
+    load_params,
+    load_runs,
+    prior_std,
+    validate,
+    with_gate,
+)
 from calib.cli.jobopts import ESTIMATOR_HELP
 from calib.cli.jsonout import dumps
 from calib.cli.logopts import TimeOpt, mapping_for
 from calib.cli.progress import progress_bar, step
 from calib.cli.simulate import DEFAULT_PARAMS
-from calib.estimators.api import ESTIMATORS
-from calib.estimators.parameters import prior_std
-from calib.exitcodes import EXIT_BAD_INPUT, EXIT_VALIDATION_FAILED
-from calib.io.errors import LogError
-from calib.io.load import load_runs
-from calib.jobs.calibrate import CalibrationInputError, CalibrationResult, calibrate
-from calib.model.covariance import file_covariance
-from calib.model.params import ParameterFileError, load_params
-from calib.validation.closed_loop import ValidationResult, validate, with_gate
-from calib.validation.data_gate import data_gate, figures_text, has_user
 
 
 def bad_input(message: object) -> NoReturn:
@@ -151,7 +162,7 @@ def calibrate_command(
 def _write_report(r: CalibrationResult, path: Path, db: Path | None = None,
                   quiet: bool = False) -> bool:  # fmt: skip
     """Write the report; a failure is one line on stderr (the parameter file stands)."""
-    from calib.report import ReportInputError, write_calibration_report
+    from calib import ReportInputError, write_calibration_report  # matplotlib: on use
 
     try:
         with progress_bar(quiet) as bar, step(bar, "writing the report"):

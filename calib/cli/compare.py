@@ -8,14 +8,19 @@ from typing import Annotated
 
 import typer
 
+from calib import (
+    EXIT_VALIDATION_FAILED,
+    HOLDOUT,
+    LogError,
+    ParameterFileError,
+    compare,
+    figures_text,
+    load_params,
+    load_runs,
+)
 from calib.cli.calibrate import bad_input
 from calib.cli.jsonout import dumps
 from calib.cli.logopts import TimeOpt, mapping_for
-from calib.exitcodes import EXIT_VALIDATION_FAILED
-from calib.io.errors import LogError
-from calib.io.load import load_runs
-from calib.model.params import ParameterFileError, load_params
-from calib.validation.data_gate import HOLDOUT, compare, figures_text
 
 
 def compare_command(
@@ -45,7 +50,7 @@ def compare_command(
     if not any(fc.logs for fc in result):
         bad_input("no log with a user's torque to compare on")
     if plot is not None:
-        from calib.report.plots import gate_regimes
+        from calib import gate_regimes  # matplotlib: on use
 
         try:
             plot.write_bytes(gate_regimes([(fc.params, fc.logs) for fc in result]))

@@ -7,19 +7,24 @@ from typing import Annotated
 
 import typer
 
+from calib import (
+    ESTIMATORS,
+    EXIT_BAD_INPUT,
+    EXIT_SOME_SKIPPED,
+    Estimate,
+    LogError,
+    ParameterFileError,
+    estimate,
+    load_params,
+    load_runs,
+    prior_std,
+    with_time,
+)
 from calib.cli.jobopts import ESTIMATOR_HELP
 from calib.cli.jsonout import dumps
 from calib.cli.logopts import TimeOpt
 from calib.cli.progress import progress_bar, step
 from calib.cli.simulate import DEFAULT_PARAMS
-from calib.estimators.api import ESTIMATORS, estimate
-from calib.estimators.parameters import prior_std
-from calib.estimators.result import Estimate
-from calib.exitcodes import EXIT_BAD_INPUT, EXIT_SOME_SKIPPED
-from calib.io.errors import LogError
-from calib.io.load import load_runs
-from calib.io.mapping import with_time
-from calib.model.params import ParameterFileError, load_params
 
 
 def _text(result: Estimate) -> str:

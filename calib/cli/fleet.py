@@ -1,4 +1,4 @@
-"""``calib fleet``: thin layer over :func:`calib.jobs.fleet.run_fleet`."""
+"""``calib fleet``: thin layer over :func:`calib.run_fleet`."""
 
 from __future__ import annotations
 
@@ -8,11 +8,17 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
+from calib import (
+    EXIT_BAD_INPUT,
+    PAPER_ERROR,
+    FleetError,
+    JobOptions,
+    load_manifest,
+    run_fleet,
+    write_fleet_index,
+)
 from calib.cli.jobopts import DrawsOpt, EstimatorOpt, JsonOpt, MinChangeOpt, SeedOpt, TrackingOpt
 from calib.cli.jsonout import dumps
-from calib.jobs.fleet import EXIT_BAD_MANIFEST, FleetError, JobOptions, load_manifest, run_fleet
-from calib.report.fleet import write_fleet_index
-from calib.validation.criteria import PAPER_ERROR
 
 
 def fleet_command(
@@ -49,10 +55,10 @@ def fleet_command(
     """
     if workers is not None and workers < 1:
         typer.echo("error: --workers must be >= 1", err=True)
-        raise typer.Exit(EXIT_BAD_MANIFEST)
+        raise typer.Exit(EXIT_BAD_INPUT)
     if draws < 1 or min_change <= 0:
         typer.echo("error: --draws must be >= 1 and --min-change > 0", err=True)
-        raise typer.Exit(EXIT_BAD_MANIFEST)
+        raise typer.Exit(EXIT_BAD_INPUT)
     console = Console(stderr=True)
     status = None if quiet or not console.is_terminal else console.status("starting")
 
@@ -76,7 +82,7 @@ def fleet_command(
                 status.stop()
     except FleetError as exc:
         typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(EXIT_BAD_MANIFEST) from None
+        raise typer.Exit(EXIT_BAD_INPUT) from None
     if report is not None:
         write_fleet_index(result.joints, report, result.wall_s, result.workers)
     if as_json:

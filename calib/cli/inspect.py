@@ -7,13 +7,17 @@ from typing import Annotated, Any
 
 import typer
 
+from calib import (
+    EXIT_BAD_INPUT,
+    EXIT_SOME_SKIPPED,
+    LogError,
+    Mapping,
+    load_runs,
+    summarize,
+    with_time,
+)
 from calib.cli.jsonout import dumps
 from calib.cli.logopts import TimeOpt
-from calib.exitcodes import EXIT_BAD_INPUT, EXIT_SOME_SKIPPED
-from calib.io.errors import LogError
-from calib.io.load import load_runs
-from calib.io.mapping import Mapping, with_time
-from calib.io.summary import summarize
 
 #: exit codes shared by the commands that read logs
 

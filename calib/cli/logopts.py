@@ -8,8 +8,7 @@ from typing import Annotated, Any
 
 import typer
 
-from calib.io.errors import LogError
-from calib.io.mapping import Mapping, with_time
+from calib import LogError, Mapping, with_time
 
 TimeOpt = Annotated[
     str | None,

@@ -8,13 +8,21 @@ from typing import Annotated, Any, NoReturn
 
 import typer
 
+from calib import (
+    DEFAULT_LEVER_M,
+    EXIT_BAD_INPUT,
+    WORMS,
+    BacklashResult,
+    LogError,
+    ParameterFileError,
+    PlantParams,
+    StaticResult,
+    load_params,
+    measure_backlash,
+    measure_static,
+    read_run,
+)
 from calib.cli.logopts import TimeOpt, mapping_for
-from calib.exitcodes import EXIT_BAD_INPUT
-from calib.io import read_run
-from calib.io.errors import LogError
-from calib.measure.backlash import WORMS, BacklashResult, measure_backlash
-from calib.measure.static import DEFAULT_LEVER_M, StaticResult, measure_static
-from calib.model.params import ParameterFileError, PlantParams, load_params
 
 measure_app = typer.Typer(
     add_completion=False,

@@ -1,4 +1,5 @@
-"""``calib recalibrate`` and ``calib history``: thin layers over calib.jobs."""
+"""``calib recalibrate`` and ``calib history``: thin layers over :func:`calib.recalibrate`
+and :class:`calib.History`."""
 
 from __future__ import annotations
 
@@ -7,13 +8,18 @@ from typing import Annotated, Any
 
 import typer
 
+from calib import (
+    EXIT_BAD_CONFIG,
+    PAPER_ERROR,
+    History,
+    HistoryError,
+    default_db,
+    recalibrate,
+)
 from calib.cli.jobopts import DrawsOpt, EstimatorOpt, JsonOpt, MinChangeOpt, SeedOpt, TrackingOpt
 from calib.cli.jsonout import dumps
 from calib.cli.logopts import TimeOpt, mapping_for
 from calib.cli.progress import progress_bar
-from calib.history import History, HistoryError, default_db
-from calib.jobs.recalibrate import EXIT_BAD_CONFIG, recalibrate
-from calib.validation.criteria import PAPER_ERROR
 
 
 def recalibrate_command(

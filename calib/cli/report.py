@@ -1,5 +1,5 @@
-"""``calib report``: thin layer over :func:`calib.report.build_report` (or
-:func:`~calib.report.report_of_history` with ``--job``) and ``write_report``."""
+"""``calib report``: thin layer over :func:`calib.build_report` (or
+:func:`calib.report_of_history` with ``--job``) and :func:`calib.write_report`."""
 
 from __future__ import annotations
 
@@ -8,17 +8,17 @@ from typing import Annotated
 
 import typer
 
-from calib.cli.logopts import TimeOpt, mapping_for
-from calib.cli.progress import progress_bar, step
-from calib.exitcodes import EXIT_BAD_INPUT
-from calib.record import RecordInputError
-from calib.report import (
+from calib import (
+    EXIT_BAD_INPUT,
+    RecordInputError,
     ReportInputError,
     build_report,
     format_of,
     report_of_history,
     write_report,
 )
+from calib.cli.logopts import TimeOpt, mapping_for
+from calib.cli.progress import progress_bar, step
 
 
 def report_command(

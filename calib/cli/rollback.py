@@ -1,4 +1,4 @@
-"""``calib rollback``: thin layer over calib.jobs.rollback."""
+"""``calib rollback``: thin layer over :func:`calib.rollback`."""
 
 from __future__ import annotations
 
@@ -7,9 +7,8 @@ from typing import Annotated
 
 import typer
 
+from calib import default_db, rollback
 from calib.cli.jsonout import dumps
-from calib.history import default_db
-from calib.jobs.rollback import rollback
 
 
 def rollback_command(

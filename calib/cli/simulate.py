@@ -8,14 +8,17 @@ from typing import Annotated
 
 import typer
 
+from calib import (
+    EXIT_BAD_INPUT,
+    LogError,
+    ParameterFileError,
+    SimConfig,
+    from_spec,
+    load_params,
+    simulate,
+    write_run,
+)
 from calib.cli.logopts import TimeOpt, mapping_for
-from calib.exitcodes import EXIT_BAD_INPUT
-from calib.io import write_run
-from calib.io.errors import LogError
-from calib.model.params import ParameterFileError, load_params
-from calib.sim.config import SimConfig
-from calib.sim.profiles import from_spec
-from calib.sim.simulate import simulate
 
 #: the paper's Table 1 and 2, shipped inside the package (an installed wheel has no
 #: datasets/ folder); datasets/params/paper-table1.yaml is the same file

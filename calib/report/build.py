@@ -33,7 +33,7 @@ from calib.report.model import TITLES, Report, ReportInputError, absent
 from calib.report.sections import BUILDERS, View
 
 if TYPE_CHECKING:
-    from calib.model.params import ParameterFile
+    from calib import ParameterFile
 
 
 def report_of_record(record: CalibrationRecord, now: datetime | None = None) -> Report:
@@ -71,7 +71,7 @@ def build_report(params: str | Path | ParameterFile, *args, now: datetime | None
         ReportInputError: a bad parameter file, mapping, database or test log, or
             logs of which none could be read.
     """
-    from calib.evidence import record_from_files
+    from calib import record_from_files
 
     return report_of_record(record_from_files(params, *args, **kw), now)
 
@@ -79,7 +79,7 @@ def build_report(params: str | Path | ParameterFile, *args, now: datetime | None
 def report_of_history(db: str | Path, job_id: int | None = None,
                       now: datetime | None = None) -> Report:  # fmt: skip
     """The report of job ``job_id`` (default: the latest with a record) from ``db`` alone."""
-    from calib.evidence import record_from_history
+    from calib import record_from_history
 
     return report_of_record(record_from_history(db, job_id), now)
 
@@ -90,7 +90,7 @@ def report_of_calibration(result, db: str | Path | None = None, now: datetime | 
     (``result.record``); a result without one gets it made now (its logs read again)."""
     rec = getattr(result, "record", None)
     if rec is None:
-        from calib.evidence import read_history, record_of_calibration
+        from calib import read_history, record_of_calibration
 
         hist = None if db is None else read_history(Path(db))
         rec = record_of_calibration(result, history=hist, **kw)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from calib.model.params import PLANT_KEYS, PLANT_UNITS
+from calib import PLANT_KEYS, PLANT_UNITS
 from calib.record import MEASURED, Decision
 from calib.report.model import fmt, fmt_interval
 

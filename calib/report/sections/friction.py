@@ -7,15 +7,14 @@ from typing import Any
 
 import numpy as np
 
-from calib.model import mechanics as m
-from calib.model.params import PlantParams
+from calib import PlantParams, mu_stribeck
 from calib.report import plots
 from calib.report.model import TITLES, Figure, Section, Table, fmt
 from calib.report.sections.view import View
 
 
 def _mu(p: PlantParams, w: str, v_mm: np.ndarray) -> np.ndarray:
-    return m.mu_stribeck(
+    return mu_stribeck(
         v_mm * 1e-3, getattr(p, f"mu_s_{w}"), getattr(p, f"mu_d_{w}"), p.epsilon, p.gamma
     )
 

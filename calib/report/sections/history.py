@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from calib.estimators.parameters import ESTIMATED
+from calib import ESTIMATED
 from calib.report import plots
 from calib.report.model import TITLES, Figure, Section, Table, absent
 from calib.report.sections.view import View

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
+from calib import PAPER_ERROR
 from calib.report import plots
 from calib.report.inputs import verdict
 from calib.report.model import TITLES, Figure, Section, Table, fmt
 from calib.report.sections.view import View, arr
-from calib.validation.criteria import PAPER_ERROR
 
 
 def _recorded_table(v: dict) -> Table | None:

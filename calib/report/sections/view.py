@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from calib.model.params import ParameterFile, params_from_yaml_dict
+from calib import ParameterFile, params_from_yaml_dict
 from calib.record import CalibrationRecord, Decision
 from calib.report.model import Section, absent
 
