@@ -18,6 +18,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
+from calib import PLANT_UNITS
 from calib.record import thin
 
 DPI = 100
@@ -210,10 +211,9 @@ def _pieces(t: NDArray) -> list[slice]:
     return [slice(a, b) for a, b in itertools.pairwise(edges)]
 
 
-#: y-axis units of the EKF's tracked parameters
-EKF_UNITS = {"mu_d_alpha": "μ_d α (-)", "mu_d_beta": "μ_d β (-)",
-             "C_alpha": "C_α (N m s/rad)", "C_beta": "C_β (N m s/rad)",
-             "C_theta": "C_θ (N m s/rad)"}  # fmt: skip
+#: y-axis symbols of the EKF's tracked parameters (their units: PLANT_UNITS)
+EKF_SYMBOLS = {"mu_d_alpha": "μ_d α", "mu_d_beta": "μ_d β", "C_alpha": "C_α", "C_beta": "C_β",
+               "C_theta": "C_θ"}  # fmt: skip
 LOG_STYLES = ("-", "--", "-.", ":")
 LOG_COLORS = (NEW, BETA_C, DATA, REF)
 
@@ -245,7 +245,7 @@ def ekf(traj: dict[str, dict[str, Any]], log_names: Sequence[str] = ()) -> bytes
         title = n + ("" if d.get("identified", True) else " (not offered as an estimate)")
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("t in the log (s)")
-        ax.set_ylabel(EKF_UNITS.get(n, n), fontsize=8)
+        ax.set_ylabel(f"{EKF_SYMBOLS[n]} ({PLANT_UNITS[n]})" if n in EKF_SYMBOLS else n, fontsize=8)
         ax.legend(loc="best", fontsize=7)
         _grid(ax)
     for ax in axes[len(names) :]:
