@@ -19,8 +19,6 @@ from calib import (
 from calib.cli.jsonout import dumps
 from calib.cli.logopts import TimeOpt
 
-#: exit codes shared by the commands that read logs
-
 
 def inspect_logs(paths: list[Path], mapping: Path | Mapping | None = None) -> dict[str, Any]:
     """Summaries of the readable logs and the one-line reason for each skipped one."""

@@ -34,12 +34,11 @@ from typing import Any
 
 import yaml
 
-from calib.exitcodes import EXIT_ATTENTION, EXIT_BAD_INPUT, EXIT_CRASHED, EXIT_OK
+from calib.exitcodes import EXIT_ATTENTION, EXIT_CRASHED, EXIT_OK
 from calib.history import default_db
 from calib.jobs.recalibrate import recalibrate
 from calib.validation.criteria import PAPER_ERROR
 
-EXIT_BAD_MANIFEST = EXIT_BAD_INPUT
 MAX_MANIFEST_BYTES = 1 << 20
 #: times the scheduler reruns a task whose worker died (distributed's own default)
 ALLOWED_FAILURES = 3
