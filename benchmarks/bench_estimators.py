@@ -99,7 +99,7 @@ NOISE_SEED0 = 100
 BREAKAWAY_SEED0 = 1000  # the breakaway-test runs of each seed (noise seeds 10 s + 1000 ...)
 
 #: the estimator's optional extra fits (each present in the version under test)
-EXTRA_FITS = ("quantization_check", "timing_check", "cross_validate")
+EXTRA_FITS = ("quantization_check", "timing_check", "filter_check", "cross_validate")
 _FIELDS = {f.name for f in dataclasses.fields(LeastSquaresEstimator)}
 
 
@@ -184,6 +184,7 @@ def _profile_ls(run) -> tuple[str, str, dict[str, float]]:
         "the consider covariance (frozen parameters)": cum("least_squares.py", "_consider"),
         "the quantization check's refit": cum("least_squares.py", "_quantization_bias"),
         "the timing check's refit": cum("least_squares.py", "_timing_bias"),
+        "the filter-width check's refit": cum("least_squares.py", "_filter_bias"),
         "the cross-validation fit": cum("least_squares.py", "_cross_validate"),
         "data preparation (filters, masks)": cum("least_squares.py", "_prepare"),
     }
@@ -390,15 +391,17 @@ def one_seed(seed: int) -> dict[str, Any]:
     ls = out["diagnostics"]["ls"]
     free = [n for n in ESTIMATED if ls["identified"][n]]
     # the statistical part of the reported std: without the systematic parts
-    floors = [ls.get(k, {}).get("systematic_std", {}) for k in ("quantization", "timing")]
+    floors = [ls.get(k, {}).get("systematic_std", {}) for k in ("quantization", "timing", "filter")]
     floors.append(ls.get("method_bias_std", {}))
     stat = {
         n: float(np.sqrt(max(out["std"][n] ** 2 - sum(f.get(n, 0.0) ** 2 for f in floors), 0.0)))
         for n in free
     }
+    runup = out["diagnostics"].get("runup", {}).get("statistical_std", {})
     for n in ("mu_s_alpha", "mu_s_beta", "epsilon"):  # the run-up fit's statistical part
         if out["identified"][n] and n not in free:
-            stat[n] = out["diagnostics"]["runup"]["statistical_std"][n]
+            # the breakaway onsets alone (run-ups not fitted): their std is all statistical
+            stat[n] = runup.get(n, out["std"][n])
     return {
         "seed": seed,
         "params": dict(out["params"]),
@@ -632,8 +635,9 @@ def main() -> None:
         f"{info['wall']:.0f} s wall with {args.processes} processes. Ratio = empirical std "
         "over the seeds / mean reported std: "
         f"{_band(info['ratios'])}. The reported std carries systematic parts (the "
-        "quantization check's half shift, the timing check's shift and the method-bias "
-        "floor `METHOD_BIAS`) that no seed-to-seed spread can show; the statistical std is "
+        "quantization check's half shift, the timing and filter-width checks' shifts and "
+        "the method-bias floor `METHOD_BIAS`) that no seed-to-seed spread can show; the "
+        "statistical std is "
         "the reported one with those removed in quadrature (the HAC part alone): "
         f"{_band(info['ratios_stat'])}. 'Within 3 reported std' also counts the bias "
         "(mean error), which the spread does not.",
