@@ -21,7 +21,7 @@ from calib.estimators.parameters import ESTIMATED
 from calib.model.params import ParameterFile, PlantParams, load_params
 from calib.sim.breakaway_test import breakaway_runs
 from calib.sim.config import SimConfig
-from calib.sim.mismatch import Mismatch, operation_profile
+from calib.sim.mismatch import Mismatch, operation_log
 from calib.sim.profiles import excitation
 from calib.sim.simulate import simulate
 from tests.conftest import DATASETS
@@ -221,14 +221,9 @@ def test_filter_check_measures_the_encoders_attenuation(worm_counts):
     0.7 % with encoders 64 times finer. The whole shift is in the std; the estimate
     stays the plain fit's."""
     table1 = load_params(DATASETS / "params" / "paper-table1.yaml")
-    extra = {**table1.controller.extra, "velocity_source": "link",
-             "velocity_cutoff_hz": 40.0, "position_source": "worm"}  # fmt: skip
-    ctrl = dataclasses.replace(
-        table1, controller=dataclasses.replace(table1.controller, extra=extra)
-    )
-    truth = Mismatch().truth(table1.plant)
-    config = SimConfig(link_counts=2**20, worm_counts=worm_counts)
-    res = simulate(truth, ctrl, operation_profile(60.0, 10), 60.0, config, seed=10)
+    case = Mismatch(worm_counts=worm_counts)  # the nominal matrix cell otherwise
+    truth = case.truth(table1.plant)
+    res = operation_log(case, table1, seed=10)
     est = LeastSquaresEstimator(max_rel_std_of={}, cross_validate=False)
     est = est.fit([res.run], table1.plant)
     f = est.diagnostics_["filter"]

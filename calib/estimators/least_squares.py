@@ -486,7 +486,7 @@ class LeastSquaresEstimator(Fitted):
         return cov + np.outer(b, b)
 
     def _slow_note(self) -> str:
-        """'; slow sliding used: X s moving +, Y s moving -': the data's slow sliding.
+        """'; slow steady sliding used: X s moving +, Y s moving -' (the usable samples).
 
         The two worms' Stribeck excesses enter eq (7) with weights that depend on the
         direction of motion, so slow sliding one way alone cannot separate them

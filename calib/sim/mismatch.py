@@ -67,6 +67,8 @@ class Mismatch:
             0.31 mrad step of the acceleration demand, and slow sliding then stalls
             and restarts (about 12 stops/s on slow plateaus); ``link`` speed at
             40 Hz from 2^20 counts slides steadily (:func:`slow_sliding`).
+        worm_counts: counts per revolution of the worm encoders (the estimators' and
+            the ``worm`` speed feedback's).
         steady: what the cell's slow sliding is (``True`` steady, ``False``
             stick-slip, ``None`` either: it stalls on some seeds only), checked from
             the truth columns by :func:`slow_sliding` in the tests.
@@ -83,6 +85,7 @@ class Mismatch:
     epsilon_scale: float = 1.0
     slow_fraction: float = 0.45
     link_counts: int = 2**20
+    worm_counts: int = SimConfig.worm_counts
     steady: bool | None = True
 
     def truth(self, prior: PlantParams) -> PlantParams:
@@ -165,7 +168,9 @@ def operation_log(
         ctrl,
         operation_profile(duration, seed, case.slow_fraction),
         duration,
-        SimConfig(t_current=case.t_current, link_counts=case.link_counts),
+        SimConfig(
+            t_current=case.t_current, link_counts=case.link_counts, worm_counts=case.worm_counts
+        ),
         seed=seed,
         metadata={"mismatch": case.name},
     )
@@ -192,11 +197,11 @@ def slow_sliding(res: SimResult) -> dict[str, float]:
     ``SLOW_SPEED``): the two worms' Stribeck excesses need both directions.
     """
     tu = res.truth["tau_u_true"].to_numpy()
-    v = np.abs(res.truth["theta_dot_true"].to_numpy())
+    signed = res.truth["theta_dot_true"].to_numpy()
+    v = np.abs(signed)
     period = float(np.median(np.diff(res.run.data["t"].to_numpy())))
     moving = v > STUCK_SPEED
     slow_share = float(np.sum(moving & (v < SLOW_SPEED)) / max(np.sum(moving), 1))
-    signed = res.truth["theta_dot_true"].to_numpy()
     band = (v >= MIN_SLOW) & (v < SLOW_SPEED)
     each_way = float(min(np.sum(band & (signed > 0)), np.sum(band & (signed < 0))) * period)
     const = np.r_[False, np.abs(np.diff(tu)) < 1e-12] & (np.abs(tu) > 0.1) & (np.abs(tu) < 0.6)
