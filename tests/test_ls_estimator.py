@@ -243,6 +243,14 @@ def test_filter_check_measures_the_encoders_attenuation(worm_counts):
     assert plain.std_["C_alpha"] < est.std_["C_alpha"]
     for name in ("mu_s_alpha", "mu_s_beta", "epsilon"):  # a distortion there, not noise
         assert name not in f["shift"], name
+    if worm_counts == 2000:
+        # the quantization check's coarser refit keeps the dampings free although
+        # 1000 counts do not pin them down to 5 %: before, it froze them and they got
+        # no quantization std at all (docs/estimators.md, "Quantization")
+        q = plain.diagnostics_["quantization"]
+        for name in ("C_alpha", "C_beta"):
+            assert q["shift_at_twice_the_count"][name] is not None, name
+            assert name in q["systematic_std"], name
 
 
 def test_ideal_log_has_nothing_to_coarsen(fitted):

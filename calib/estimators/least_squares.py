@@ -310,6 +310,8 @@ class LeastSquaresEstimator(Fitted):
     def _fit(self, runs: Sequence[Run], prior: PlantParams) -> LeastSquaresEstimator:
         self.prior_ = prior
         prep, frozen = self._fit_core(runs, prior, set(self.frozen))
+        # what the data pin down, before the systematic checks below widen it
+        self.diagnostics_["std_before_checks"] = dict(self.std_)
         self.diagnostics_["stick_slip"] = {
             "window_s": WINDOW_S,
             "slow_fraction_dropped": [float(x) for x in self._stick_slip],
@@ -510,9 +512,12 @@ class LeastSquaresEstimator(Fitted):
         if not any(q for _, q in coarse):
             self.diagnostics_["quantization"] = {"applied": False, "why": "no quantized encoder"}
             return
+        # the same parameters free, whatever their std there (as ``_refit_shift``): a
+        # parameter the coarser counts lose would carry no quantization std at all
         ref = dataclasses.replace(
             self, quantization_check=False, timing_check=False, filter_check=False,
             cross_validate=False, method_bias=False, frozen=tuple(sorted(frozen)),
+            max_rel_std=np.inf, max_rel_std_of={},
         )  # fmt: skip
         other = ref.fit([r for r, _ in coarse], prior)
         shift, systematic = {}, {}

@@ -9,11 +9,14 @@ encoder re-quantized to twice its count (``coarsen``) and takes the shift.
 The coarser fit also carries more noise, independent of ours, so part of the
 shift is noise: its variance is the coarse fit's std^2 less ours (a Hausman
 comparison). Only the excess counts as systematic; half of it is added to the
-std (with a bias growing as the count or as its square, half spans both). It
-is a check, not a correction: measured on simulated logs, the dampings' bias
-on closed-loop logs does not come from quantization (the same fit on the true
-worm angles is as low), so shifting the estimate by it would add noise
-(docs/estimators.md; tests/test_ls_estimator.py).
+std (with a bias growing as the count or as its square, half spans both). The
+refit keeps the same parameters free: one the coarser counts would lose would
+otherwise carry no quantization std at all (the dampings of an operation log).
+It is a check, not a correction: on operation logs about half of the dampings'
+bias is quantization (2000-count worm encoders -4.6 % against -2.3 % with
+131 072 counts, the same seeds), but the coarser refit's shift scatters by
++-4 % from seed to seed, so shifting the estimate by it would add noise
+(docs/estimators.md, "Quantization"; tests/test_ls_estimator.py).
 """
 
 from __future__ import annotations
