@@ -6,11 +6,14 @@ noise, open-loop leader ramps at 0.05 N m/s against a follower holding 0.15 N m.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from calib.estimators.api import estimate
+from calib.estimators.api import _least_squares, _with_breakaway, estimate
 from calib.estimators.breakaway import BreakawayEstimator
+from calib.estimators.least_squares import LeastSquaresEstimator
 from calib.estimators.runup import RunupEstimator, _events
 from calib.model.params import ParameterFile, PlantParams
 from calib.sim.breakaway_test import breakaway_log, breakaway_runs
@@ -130,3 +133,35 @@ def test_run_ups_need_a_motion_log_for_the_rest_of_the_plant(runs):
         assert out["identified"][name]
         assert abs(out["params"][name] - getattr(WORN, name)) < 3 * out["std"][name]
         assert out["std"][name] >= 0.04 * out["params"][name]
+
+
+def test_run_ups_judge_what_they_hold_on_the_data_not_on_the_checks(runs):
+    """The gate reads least squares' std before its systematic checks; the whole std
+    enters the run-up's covariance (docs/estimators.md, "It conditions on least
+    squares"). On an excitation log the filter check is conservative: on the
+    benchmark's calibration-set seed 2 it took C_alpha's std to 5.1 % (error 0.6 %,
+    1.0 % before the checks) and the run-ups were refused."""
+    motion = simulate(WORN, ParameterFile(), excitation(60.0, 5), 60.0, SimConfig(), seed=7)
+    both = [motion.run, *runs]
+    ls = _least_squares(LeastSquaresEstimator().fit(both, PlantParams()), "ls")
+    before = ls.diagnostics["ls"]["std_before_checks"]
+    assert ls.identified["C_alpha"] and before["C_alpha"] <= 0.05 * ls.params["C_alpha"]
+
+    def with_c_alpha(std: float, before_checks: float):
+        diag = {**ls.diagnostics["ls"],
+                "std_before_checks": {**before, "C_alpha": before_checks}}  # fmt: skip
+        return dataclasses.replace(ls, std={**ls.std, "C_alpha": std},
+                                   diagnostics={**ls.diagnostics, "ls": diag})  # fmt: skip
+
+    c = ls.params["C_alpha"]
+    # whole std 8 %, 1 % of it from the data: the run-ups are fitted and carry the 8 %
+    wide = _with_breakaway(with_c_alpha(0.08 * c, 0.01 * c), both, PlantParams())
+    narrow = _with_breakaway(with_c_alpha(0.01 * c, 0.01 * c), both, PlantParams())
+    assert wide.diagnostics["runup"].get("fitted", True), wide.diagnostics["runup"]
+    assert wide.identified["epsilon"], wide.reasons["epsilon"]
+    assert wide.params["epsilon"] == pytest.approx(narrow.params["epsilon"])
+    assert wide.std["epsilon"] > narrow.std["epsilon"]
+    # 8 % before the checks: the data do not pin C_alpha down, the run-ups are refused
+    loose = _with_breakaway(with_c_alpha(0.08 * c, 0.08 * c), both, PlantParams())
+    assert loose.diagnostics["runup"]["fitted"] is False
+    assert "C_alpha" in loose.diagnostics["runup"]["why"]

@@ -204,10 +204,15 @@ def _with_breakaway(out: Estimate, runs: Sequence[Run], prior: PlantParams) -> E
     if not any(b.identified_.values()):
         return out
     found = {n: (b.params_[n], b.std_[n]) for n in b.identified_ if b.identified_[n]}
-    # the run-up fit holds mu_d, J and C at the least-squares values: only if they are tight
+    # the run-up fit holds mu_d, J and C at the least-squares values: only if the data
+    # pin them down. Judged on their std before least squares' systematic checks: the
+    # whole std enters the run-up's covariance as a consider term (``held`` below), and
+    # a check that is conservative on an excitation log (the filter's, 5 % of C_alpha
+    # where the error is 0.6 %) must not cost the run-ups (docs/estimators.md)
+    tight = out.diagnostics.get("ls", {}).get("std_before_checks", {})
     loose = [n for n, rel in CONTEXT_REL.items()
-             if not (out.identified[n] and out.std[n] is not None
-                     and out.std[n] <= rel * abs(out.params[n]))]  # fmt: skip
+             if not (out.identified[n] and tight.get(n) is not None
+                     and tight[n] <= rel * abs(out.params[n]))]  # fmt: skip
     note = ""  # why epsilon, left to the prior, still is
     if all(b.identified_.values()) and loose:
         note = (
