@@ -45,10 +45,6 @@ MIN_SLOW_SHARE = 0.2
 #: a steady one never stalls there
 MIN_STOPS_PER_S = 2.0
 
-_MU_S = (
-    "mu_s from steady sliding is an extrapolation to rest: +2 to +7 % at 5 % std "
-    "(within 3 std, not within the issue's 3 %)"
-)
 _EXCESS = (
     "a Stribeck excess 15 % below the prior's ratio, or a narrower curve (epsilon x0.5), "
     "leaves too little of it above 0.001 rad/s: mu_s or epsilon off by more than 3 %/15 %"
@@ -58,7 +54,6 @@ _EXCESS = (
 #: file's seeds (strict: a fix must remove its mark); the 20-seed figures are in
 #: benchmarks/RESULTS.md, "Mismatch matrix"
 LS_FAILING_TODAY: dict[tuple[str, str], str] = {
-    ("current loop 3 ms", "mu_s_alpha"): _MU_S,
     ("mu_s/mu_d x0.85", "mu_s_alpha"): _EXCESS,
     ("mu_s/mu_d x0.85", "mu_s_beta"): _EXCESS,
     ("mu_s/mu_d x0.85", "epsilon"): _EXCESS,

@@ -236,11 +236,13 @@ class LeastSquaresEstimator(Fitted):
             lost = flank_lost(run, prior)
             if lost is not None:  # a worm off its leading flank: not case I
                 ok &= ~_dilate(lost, n // 2)
-            # stick-slip windows (and slow ones too sparse to judge) biases the
-            # smoothed balance: drop them, and only them (calib/estimators/sliding.py)
+            # stick-slip windows (and slow ones too sparse to judge) bias the smoothed
+            # balance: drop their slow samples, and only those. A window of fast motion
+            # is flagged across a reversal, where the counts turn back, and is fine
+            # (calib/estimators/sliding.py; docs/estimators.md, "Stick-slip per window")
             check = stick_slip(run, prior.N, prior.N_beta)
             slow_v = np.abs(np.nan_to_num(kin.theta_dot)) < self.stribeck_speed
-            ok &= ~_dilate(check.stick_slip | (check.unjudged & slow_v), n // 2)
+            ok &= ~_dilate((check.stick_slip | check.unjudged) & slow_v, n // 2)
             dropped.append(float(np.mean(check.stick_slip[slow_v & kin.valid]))
                            if np.any(slow_v & kin.valid) else 0.0)  # fmt: skip
             ok &= np.arange(ok.size) % self.decimate == 0
