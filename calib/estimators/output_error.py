@@ -39,6 +39,7 @@ from threadpoolctl import threadpool_limits
 from calib.estimators.derivatives import differentiate, noise_gain
 from calib.estimators.fitted import Fitted
 from calib.estimators.least_squares import (
+    STRIBECK,
     LeastSquaresEstimator,
     _null_direction,
     hac_covariance,
@@ -631,6 +632,16 @@ class OutputErrorEstimator(Fitted):
             self.reasons_[n] = f"{why}: the windows do not pin it down"
             estimate = estimate.with_values(**{n: getattr(prior, n)})
             x_prev.pop(n, None)
+            # as least squares: the rest of the Stribeck curve goes with it. Fitted on
+            # a stale prior mu_s, epsilon only absorbs that prior's error (windows
+            # without slow motion: 0.12x the truth at a 10 % std)
+            for other in sorted(STRIBECK - {n} - frozen) if n in STRIBECK else []:
+                frozen.add(other)
+                self.reasons_[other] = (
+                    f"left at the prior with {n} (the windows do not resolve the Stribeck region)"
+                )
+                estimate = estimate.with_values(**{other: getattr(prior, other)})
+                x_prev.pop(other, None)
             free = []
         if free:
             self._store(estimate, free, std, cov, sol, win, mov)
