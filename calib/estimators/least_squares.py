@@ -514,14 +514,10 @@ class LeastSquaresEstimator(Fitted):
         if not any(q for _, q in coarse):
             self.diagnostics_["quantization"] = {"applied": False, "why": "no quantized encoder"}
             return
-        # the same parameters free, whatever their std there (as ``_refit_shift``): a
-        # parameter the coarser counts lose would carry no quantization std at all
-        ref = dataclasses.replace(
-            self, quantization_check=False, timing_check=False, filter_check=False,
-            cross_validate=False, method_bias=False, frozen=tuple(sorted(frozen)),
-            max_rel_std=np.inf, max_rel_std_of={},
-        )  # fmt: skip
-        other = ref.fit([r for r, _ in coarse], prior)
+        # the same parameters free, whatever their std there: a parameter the coarser
+        # counts lose would carry no quantization std at all
+        other = self._refit([r for r, _ in coarse], prior, frozen,
+                            max_rel_std=np.inf, max_rel_std_of={})  # fmt: skip
         shift, systematic = {}, {}
         for n in ESTIMATED:
             if not self.identified_[n]:
@@ -586,6 +582,15 @@ class LeastSquaresEstimator(Fitted):
         self.diagnostics_["filter"] = {"sigma_s": wide, "shift": shift,
                                        "systematic_std": systematic}  # fmt: skip
 
+    def _refit(self, runs: Sequence[Run], prior: PlantParams, frozen: set[str],
+               **change: Any) -> LeastSquaresEstimator:  # fmt: skip
+        """The plain fit (no checks, no cross-validation) with ``frozen`` held and
+        ``change`` to the settings: the systematic checks' second fit."""
+        return dataclasses.replace(
+            self, quantization_check=False, timing_check=False, filter_check=False,
+            cross_validate=False, method_bias=False, frozen=tuple(sorted(frozen)), **change,
+        ).fit(runs, prior)  # fmt: skip
+
     def _refit_shift(self, runs: Sequence[Run], prior: PlantParams, frozen: set[str],
                      skip: Iterable[str] = (), **change: Any) -> tuple[dict, dict]:  # fmt: skip
         """Refit with ``change`` and add each identified parameter's shift to its std
@@ -594,10 +599,7 @@ class LeastSquaresEstimator(Fitted):
         Returns the shift per identified parameter (None where the refit lost it)
         and the systematic std added (the whole shift, uncorrelated with the rest).
         """
-        other = dataclasses.replace(
-            self, quantization_check=False, timing_check=False, filter_check=False,
-            cross_validate=False, method_bias=False, frozen=tuple(sorted(frozen)), **change,
-        ).fit(runs, prior)  # fmt: skip
+        other = self._refit(runs, prior, frozen, **change)
         shift, systematic = {}, {}
         for n in ESTIMATED:
             if not self.identified_[n] or n in skip:
