@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from calib.estimators.derivatives import differentiate, filt, kernels, noise_gain
+from calib.estimators.derivatives import differentiate, filt, kernels, noise_gain, position_source
 from calib.io.run import Run
 from calib.model.params import PlantParams
 
@@ -63,3 +63,34 @@ def test_noise_gain_matches_white_noise_through_the_filter():
         y = filt(run, x, 0.03, order) * (1 / 600) ** order
         # std of filtered white noise = ||k||; 200k samples: 1 % statistical error
         assert abs(np.std(y[1000:-1000]) / noise_gain(0.03 * 600, order) - 1) < 0.02
+
+
+def _worm_run(link_counts: int | None, worm_counts: int = 2000) -> Run:
+    """A dual-worm run: the link angle read by a ``link_counts`` encoder (None: not
+    quantized) and both worms by ``worm_counts`` ones."""
+    p = PlantParams()
+    t = np.arange(3000) / 600.0
+    theta = 0.01 + 0.02 * np.sin(1.3 * t)
+
+    def count(x, n):
+        q = 2 * np.pi / n
+        return np.floor(x / q) * q
+
+    link = theta if link_counts is None else count(theta, link_counts)
+    return Run(pd.DataFrame({"t": t, "theta": link,
+                             "phi_alpha": count(p.N * theta, worm_counts),
+                             "phi_beta": count(p.N_beta * theta, worm_counts)}))  # fmt: skip
+
+
+def test_the_finest_position_channel_is_used():
+    """Worm encoders / N unless the link encoder counts on a finer grid: the paper's
+    20 000-count link is 7.3 times coarser than 2000-count worms / N, a 20-bit one 7
+    times finer (docs/estimators.md, "Position channel")."""
+    p = PlantParams()
+    assert position_source(_worm_run(20_000), p)[1] == "worm encoders / N"
+    name = position_source(_worm_run(2**20), p)[1]
+    assert name.startswith("link encoder")
+    kin = differentiate(_worm_run(2**20), p)
+    assert abs(kin.resolution - 2 * np.pi / 2**20) < 1e-3 * 2 * np.pi / 2**20
+    # a link channel not on a grid (an ideal simulation's) is not compared
+    assert position_source(_worm_run(None), p)[1] == "worm encoders / N"

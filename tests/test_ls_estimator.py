@@ -212,6 +212,27 @@ def test_timing_check_adds_the_whole_shift(loose):
         assert abs(shift) > MAX_REL_STD[name] * loose.params_[name], name
 
 
+def test_motor_torque_timing_is_in_the_inertias_std():
+    """Motor torques logged a quarter period late against the angles and the user
+    torque (matrix cell "torque skew +0.25 sample", seed 12) move the worm inertias by
+    -1.2 / -1.5 %: user and motor torques are large and opposite in closed loop, so
+    their relative timing matters. Moving the angles against both torques does not
+    see it (0.12 / 0.06 %); the timing check also moves the motor torques alone
+    (-1.6 / -1.9 %) and the std covers the error (docs/estimators.md, "Timing
+    check")."""
+    table1 = load_params(DATASETS / "params" / "paper-table1.yaml")
+    case = Mismatch("torque skew +0.25 sample", timing_skew=0.25)
+    truth = case.truth(table1.plant)
+    est = LeastSquaresEstimator().fit([operation_log(case, table1, seed=12).run], table1.plant)
+    t = est.diagnostics_["timing"]
+    for name in ("J_alpha", "J_beta"):
+        err = est.params_[name] - getattr(truth, name)
+        assert err < 0.0 and abs(err) < 2.0 * est.std_[name], (name, err, est.std_[name])
+        assert abs(t["shift"][name]) < 0.2 * abs(err), name
+        assert abs(t["motor_torque_shift"][name]) > abs(err), name
+        assert t["motor_torque_systematic_std"][name] == abs(t["motor_torque_shift"][name])
+
+
 @pytest.mark.parametrize("worm_counts", [2000, 128_000])
 def test_filter_check_measures_the_encoders_attenuation(worm_counts):
     """The dampings of a closed-loop log rest on the filtered speed, and the worm
@@ -224,6 +245,12 @@ def test_filter_check_measures_the_encoders_attenuation(worm_counts):
     case = Mismatch(worm_counts=worm_counts)  # the nominal matrix cell otherwise
     truth = case.truth(table1.plant)
     res = operation_log(case, table1, seed=10)
+    # the log's link channel at the paper's 20 000 counts, so that the worm encoders
+    # are the position channel (a 2^20-count one would be: "Position channel")
+    d = res.run.data.copy()
+    q = 2 * np.pi / 20_000
+    d["theta"] = np.floor(d["theta"].to_numpy() / q) * q
+    res = dataclasses.replace(res, run=dataclasses.replace(res.run, data=d))
     est = LeastSquaresEstimator(max_rel_std_of={}, cross_validate=False)
     est = est.fit([res.run], table1.plant)
     f = est.diagnostics_["filter"]

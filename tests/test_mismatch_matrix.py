@@ -46,7 +46,7 @@ MIN_SLOW_SHARE = 0.2
 MIN_STOPS_PER_S = 2.0
 
 _EXCESS = (
-    "a Stribeck excess 15 % below the prior's ratio, or a narrower curve (epsilon x0.5), "
+    "a Stribeck excess 15 % below the prior's ratio "
     "leaves too little of it above 0.001 rad/s: mu_s or epsilon off by more than 3 %/15 %"
 )
 
@@ -57,8 +57,6 @@ LS_FAILING_TODAY: dict[tuple[str, str], str] = {
     ("mu_s/mu_d x0.85", "mu_s_alpha"): _EXCESS,
     ("mu_s/mu_d x0.85", "mu_s_beta"): _EXCESS,
     ("mu_s/mu_d x0.85", "epsilon"): _EXCESS,
-    ("epsilon x0.5", "mu_s_alpha"): _EXCESS,
-    ("epsilon x0.5", "mu_s_beta"): _EXCESS,
 }
 
 

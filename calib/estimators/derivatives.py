@@ -41,20 +41,47 @@ class Kinematics:
 
 
 def position_source(run: Run, plant: PlantParams) -> tuple[NDArray[np.float64], str]:
-    """The finest link-angle signal of the run (rad) and its name."""
+    """The finest link-angle signal of the run (rad) and its name.
+
+    The worm encoders / N (averaged over both worms on a dual-worm rig), unless the
+    link encoder counts on a finer grid: with the paper's 20 000 counts the worms
+    are 7.3 times finer, but a 20-bit link encoder is 7 times finer than they are,
+    and the coarser channel's counts would be noise in the regressors that
+    attenuates the dampings (errors in variables; docs/estimators.md, "Position
+    channel"). A channel whose steps are not on a grid (an ideal simulation) is
+    not compared: the worms are kept.
+    """
     d = run.data
     if "phi_alpha" in d and "phi_beta" in d:
         x = 0.5 * (d["phi_alpha"].to_numpy() / plant.N + d["phi_beta"].to_numpy() / plant.N_beta)
-        return x, "worm encoders / N"
-    if "phi_alpha" in d:
-        return d["phi_alpha"].to_numpy() / plant.N, "alpha worm encoder / N"
-    return d["theta"].to_numpy(), "link encoder"
+        name = "worm encoders / N"
+    elif "phi_alpha" in d:
+        x, name = d["phi_alpha"].to_numpy() / plant.N, "alpha worm encoder / N"
+    else:
+        return d["theta"].to_numpy(), "link encoder"
+    if "theta" in d:
+        link = d["theta"].to_numpy()
+        q_link, q_worm = _grid(link), _grid(x)
+        if 0.0 < q_link < q_worm:
+            return link, "link encoder (finer than the worm encoders / N)"
+    return x, name
 
 
 def _resolution(x: NDArray[np.float64]) -> float:
     steps = np.abs(np.diff(x))
     steps = steps[steps > 1e-15]
     return float(np.min(steps)) if steps.size else 0.0
+
+
+def _grid(x: NDArray[np.float64]) -> float:
+    """The count of a quantized channel (its smallest step, when every step is a
+    whole number of it to 1 %), else 0 (not on a grid, or never moves)."""
+    q = _resolution(x)
+    if q <= 0.0:
+        return 0.0
+    steps = np.abs(np.diff(x))
+    steps = steps[steps > 1e-15] / q
+    return q if np.all(np.abs(steps - np.round(steps)) < 0.01) else 0.0
 
 
 def kernels(sigma_samples: float) -> tuple[NDArray, NDArray, NDArray]:

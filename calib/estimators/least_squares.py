@@ -165,7 +165,9 @@ class LeastSquaresEstimator(Fitted):
         method_bias: add the method's bias measured on simulated logs
             (``parameters.METHOD_BIAS``) to the std, as a systematic floor.
         timing_shift: samples by which the angle derivatives are moved later (the
-            timing check's refit; 0 otherwise).
+            timing check's first refit; 0 otherwise).
+        torque_shift: samples by which the motor torques alone are moved later (its
+            second refit; 0 otherwise).
     """
 
     sigma_s: float = 0.03
@@ -183,6 +185,7 @@ class LeastSquaresEstimator(Fitted):
     filter_check: bool = True
     method_bias: bool = True
     timing_shift: float = 0.0
+    torque_shift: float = 0.0
     noise_bias: bool = True
 
     cov_: NDArray[np.float64] | None = field(init=False, repr=False, compare=False)
@@ -223,9 +226,12 @@ class LeastSquaresEstimator(Fitted):
                 # half a period of skew is a phase lag that J_T turns into a damping
                 # error of J_T w^2 T/2 (docs/estimators.md)
                 tu_f, thd, thdd = _mid(tu_f), _mid(thd), _mid(thdd)
-            if self.timing_shift:  # the timing check's refit (_timing_bias)
+            tma_f, tmb_f = f0(d["tau_m_alpha"].to_numpy()), f0(tmb)
+            if self.timing_shift:  # the timing check's refits (_timing_bias)
                 thd, thdd = _later(thd, self.timing_shift), _later(thdd, self.timing_shift)
-            x = Samples(tu_f, f0(d["tau_m_alpha"].to_numpy()), f0(tmb), thd, thdd, single)
+            if self.torque_shift:
+                tma_f, tmb_f = _later(tma_f, self.torque_shift), _later(tmb_f, self.torque_shift)
+            x = Samples(tu_f, tma_f, tmb_f, thd, thdd, single)
             n = int(2 * TRUNCATE * sig) | 1
             slow = ~kin.valid | (np.abs(np.nan_to_num(kin.theta_dot)) < self.min_speed)
             guard = round(self.stop_guard_s / dt)
@@ -552,11 +558,19 @@ class LeastSquaresEstimator(Fitted):
         the phase between speed and torque (the dampings, when speed follows the
         load, docs/estimators.md) move with it: refit with the angle derivatives
         ``TIMING_SHIFT`` of a period later and add the whole shift as a
-        systematic std.
+        systematic std. Then refit with the motor torques alone that much later
+        (against the angles and ``tau_u``) and add that shift too: in closed loop
+        the user's and the motors' torques are large and opposite, and their
+        relative timing moves the inertias, which the first refit does not show
+        (torque-skew matrix cell, seed 12: ``J_alpha`` -1.2 % off, first shift
+        0.12 %, second -1.6 %).
         """
         shift, systematic = self._refit_shift(runs, prior, frozen, timing_shift=TIMING_SHIFT)
+        m_shift, m_systematic = self._refit_shift(runs, prior, frozen, torque_shift=TIMING_SHIFT)
         self.diagnostics_["timing"] = {"shift_samples": TIMING_SHIFT, "shift": shift,
-                                       "systematic_std": systematic}  # fmt: skip
+                                       "systematic_std": systematic,
+                                       "motor_torque_shift": m_shift,
+                                       "motor_torque_systematic_std": m_systematic}  # fmt: skip
 
     def _filter_bias(self, runs: Sequence[Run], prior: PlantParams, frozen: set[str]) -> None:
         """Add the estimate's sensitivity to the differentiating filter's width to its std.
