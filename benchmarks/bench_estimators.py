@@ -392,6 +392,7 @@ def one_seed(seed: int) -> dict[str, Any]:
     free = [n for n in ESTIMATED if ls["identified"][n]]
     # the statistical part of the reported std: without the systematic parts
     floors = [ls.get(k, {}).get("systematic_std", {}) for k in ("quantization", "timing", "filter")]
+    floors.append(ls.get("timing", {}).get("motor_torque_systematic_std", {}))
     floors.append(ls.get("method_bias_std", {}))
     stat = {
         n: float(np.sqrt(max(out["std"][n] ** 2 - sum(f.get(n, 0.0) ** 2 for f in floors), 0.0)))
