@@ -1,8 +1,9 @@
 """Link speed and acceleration from encoder angles: one zero-phase Gaussian filter.
 
-The finest position channel is used: the worm encoders divided by the ratio N
-(7.3 times finer than the link encoder at 2000 counts/rev; docs/model.md), averaged
-over both worms on a dual-worm rig, else the link encoder. Speed and
+The finest position channel is used (``position_source``): the worm encoders
+divided by the ratio N (7.3 times finer than the paper's link encoder at 2000
+counts/rev; docs/model.md), averaged over both worms on a dual-worm rig, unless the
+link encoder counts finer (a 20-bit one), else the link encoder. Speed and
 acceleration are the first and second derivatives of the position smoothed by a
 Gaussian kernel ``g``: ``theta_dot = g' * theta``, ``theta_ddot = g'' * theta``,
 and the torques are smoothed by the same ``g``. Because one linear filter acts on
