@@ -74,6 +74,7 @@ def test_diagnostics_for_the_report(fitted):
     d = fitted.diagnostics_
     n_lags = len(d["residual_acf"]) - 1
     assert d["residual_acf"][0] == 1.0 and n_lags > 5
+    assert d["position_source"] == ["worm encoders / N"]  # an unquantized link: not compared
     assert len(d["input_ccf"]["tau_u"]) == 2 * n_lags + 1
     # the band is that of a white sequence of the samples used
     assert abs(d["band_99"] - 2.5758 / np.sqrt(d["samples_used"])) < 1e-3
@@ -225,6 +226,10 @@ def test_motor_torque_timing_is_in_the_inertias_std():
     truth = case.truth(table1.plant)
     est = LeastSquaresEstimator().fit([operation_log(case, table1, seed=12).run], table1.plant)
     t = est.diagnostics_["timing"]
+    # the cell's 2^20-count link encoder is 7 times finer than the worms / N
+    assert est.diagnostics_["position_source"] == [
+        "link encoder (finer than the worm encoders / N)"
+    ]
     for name in ("J_alpha", "J_beta"):
         err = est.params_[name] - getattr(truth, name)
         assert err < 0.0 and abs(err) < 2.0 * est.std_[name], (name, err, est.std_[name])

@@ -200,10 +200,12 @@ class LeastSquaresEstimator(Fitted):
         su, sm, sv, sa = [], [], [], []
         thin: list[float] = []
         dropped: list[float] = []
+        sources: list[str] = []  # per run, the position channel used (derivatives)
         slow_time = np.zeros(2)  # s of usable slow sliding moving + and moving -
         for i, run in enumerate(runs):
             d = run.data
             kin = differentiate(run, prior, self.sigma_s)
+            sources.append(kin.source)
             single = "tau_m_beta" not in d
             tmb = np.zeros(len(d)) if single else d["tau_m_beta"].to_numpy()
             dt = run.period
@@ -280,6 +282,7 @@ class LeastSquaresEstimator(Fitted):
         self._thin = float(np.max(thin))  # extra spacing of the kept samples (HAC lags)
         self._period = float(min(r.period for r in runs))  # s, for the HAC lags
         self._stick_slip = dropped  # per run: fraction of slow samples in stick-slip
+        self._sources = sources
         self._slow_time = (float(slow_time[0]), float(slow_time[1]))
         return _Prepared(cat, float(np.median(su)), float(np.median(sm)), float(np.max(sv)),
                          float(np.max(sa)), np.concatenate(idx), np.concatenate(ts))  # fmt: skip
@@ -743,6 +746,8 @@ class LeastSquaresEstimator(Fitted):
             "residual_rms_Nm": float(np.sqrt(np.mean(tt["residual"] ** 2))),
             "weighted_residual_var": resid_var,
             "residual_correlation_samples": float(self._tau),
+            # per run, the angle channel differentiated (the finest: derivatives.py)
+            "position_source": list(self._sources),
             # Newey-West lags (kept samples) and the time they span, s: 4 sigma_s or just over
             "hac_lags": int(self._lags),
             "hac_lag_s": float(self._lags * self._period * self.decimate * self._thin),
