@@ -219,8 +219,8 @@ def test_motor_torque_timing_is_in_the_inertias_std():
     -1.2 / -1.5 %: user and motor torques are large and opposite in closed loop, so
     their relative timing matters. Moving the angles against both torques does not
     see it (0.12 / 0.06 %); the timing check also moves the motor torques alone
-    (-1.6 / -1.9 %) and the std covers the error (docs/estimators.md, "Timing
-    check")."""
+    (-1.6 / -1.9 %) and the std covers the error (docs/estimators.md, "Uncertainty",
+    Timing)."""
     table1 = load_params(DATASETS / "params" / "paper-table1.yaml")
     case = Mismatch("torque skew +0.25 sample", timing_skew=0.25)
     truth = case.truth(table1.plant)

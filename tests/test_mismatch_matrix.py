@@ -46,8 +46,8 @@ MIN_SLOW_SHARE = 0.2
 MIN_STOPS_PER_S = 2.0
 
 _EXCESS = (
-    "a Stribeck excess 15 % below the prior's ratio "
-    "leaves too little of it above 0.001 rad/s: mu_s or epsilon off by more than 3 %/15 %"
+    "a Stribeck excess 15 % below the prior's ratio leaves none to fit (2 % of mu_d for "
+    "alpha, negative for beta): mu_s and epsilon are rightly refused"
 )
 
 #: (cell, parameter) -> why least squares misses the issue's criteria there, at this
