@@ -77,12 +77,12 @@ def _resolution(x: NDArray[np.float64]) -> float:
 def _grid(x: NDArray[np.float64]) -> float:
     """The count of a quantized channel (its smallest step, when every step is a
     whole number of it to 1 %), else 0 (not on a grid, or never moves)."""
-    q = _resolution(x)
-    if q <= 0.0:
-        return 0.0
     steps = np.abs(np.diff(x))
-    steps = steps[steps > 1e-15] / q
-    return q if np.all(np.abs(steps - np.round(steps)) < 0.01) else 0.0
+    steps = steps[steps > 1e-15]
+    if not steps.size:
+        return 0.0
+    q = float(np.min(steps))  # _resolution's value, from the same differences
+    return q if np.all(np.abs(steps / q - np.round(steps / q)) < 0.01) else 0.0
 
 
 def kernels(sigma_samples: float) -> tuple[NDArray, NDArray, NDArray]:
