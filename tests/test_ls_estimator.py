@@ -238,6 +238,59 @@ def test_motor_torque_timing_is_in_the_inertias_std():
         assert t["motor_torque_systematic_std"][name] == abs(t["motor_torque_shift"][name])
 
 
+def test_speed_ripple_on_the_slow_plateaus_is_in_the_friction():
+    """Matrix cell "epsilon x0.5", seed 7: the slow plateaus' speed ripples within the
+    30 ms window (the controller's reaction to its encoders), and the curve is convex,
+    so the window's friction exceeds the curve at its mean speed. Taken as constant,
+    ``mu_s_alpha`` came out +4.3 % and ``epsilon`` -9.2 %; with the window's mean
+    modelled, both meet the README's 3 % and 15 % (docs/estimators.md, "Speed
+    ripple"). The ripple's filter is the narrowest that averages the 2^20-count link
+    encoder's counts away at 0.001 rad/s: 3 q / (2 pi 0.001) = 2.86 ms."""
+    table1 = load_params(DATASETS / "params" / "paper-table1.yaml")
+    case = Mismatch("epsilon x0.5", epsilon_scale=0.5)
+    truth = case.truth(table1.plant)
+    run = operation_log(case, table1, seed=7).run
+    est = LeastSquaresEstimator(cross_validate=False).fit([run], table1.plant)
+    flat = LeastSquaresEstimator(cross_validate=False, ripple_sigma_s=0.0)
+    flat = flat.fit([run], table1.plant)
+    r = est.diagnostics_["ripple"]
+    assert r["sigma_s"] == [pytest.approx(3.0 / (2**20 * 0.001))]
+    assert r["modelled"][0] > 0.3  # the samples slow enough for the curve to feel it
+    assert flat.diagnostics_["ripple"]["sigma_s"] == [0.0]
+
+    def err(e, n):
+        assert e.identified_[n], n
+        return e.params_[n] / getattr(truth, n) - 1.0
+
+    for n in ("mu_s_alpha", "mu_s_beta"):
+        assert abs(err(est, n)) < 0.03, n
+    assert abs(err(est, "epsilon")) < 0.15
+    assert err(flat, "mu_s_alpha") > 0.03  # the effect this models
+    assert abs(err(est, "epsilon")) < 0.5 * abs(err(flat, "epsilon"))
+
+
+def test_stick_slip_setting_in_is_dropped_by_its_ripple():
+    """Matrix cell "velocity from the worm encoders", seed 7: the noisier speed
+    feedback makes the joint stop now and then (5 stops/s), and around those stops
+    the window's speed spreads by more than half its value, which no expansion
+    describes and the stick-slip windows (docs/estimators.md) did not all catch.
+    Kept, they took ``mu_s_alpha`` to -6.6 % and ``epsilon`` to +22 %; dropped (4 %
+    of the usable samples), both meet the README's 3 % and 15 %."""
+    table1 = load_params(DATASETS / "params" / "paper-table1.yaml")
+    case = Mismatch("velocity from the worm encoders", velocity_source="worm", steady=None)
+    truth = case.truth(table1.plant)
+    run = operation_log(case, table1, seed=7).run
+    est = LeastSquaresEstimator(cross_validate=False).fit([run], table1.plant)
+    kept = LeastSquaresEstimator(cross_validate=False, max_ripple=1e9).fit([run], table1.plant)
+    assert 0.01 < est.diagnostics_["ripple"]["unsteady_dropped"][0] < 0.1
+    assert kept.diagnostics_["ripple"]["unsteady_dropped"] == [0.0]
+    for e, ok in ((est, True), (kept, False)):
+        assert e.identified_["mu_s_alpha"] and e.identified_["epsilon"]
+        mu_s = abs(e.params_["mu_s_alpha"] / truth.mu_s_alpha - 1.0)
+        eps = abs(e.params_["epsilon"] / truth.epsilon - 1.0)
+        assert (mu_s < 0.03 and eps < 0.15) == ok, (mu_s, eps)
+
+
 @pytest.mark.parametrize("worm_counts", [2000, 128_000])
 def test_filter_check_measures_the_encoders_attenuation(worm_counts):
     """The dampings of a closed-loop log rest on the filtered speed, and the worm

@@ -21,6 +21,23 @@ from calib.model.params import PlantParams
 
 
 @dataclass(frozen=True)
+class Ripple:
+    """Within-window moments of the finely resolved speed, per sample (SI).
+
+    ``sd``: std of the speed about its filtered value (rad/s), 0 where it is not
+    resolved or past the Stribeck region; ``cov_m_alpha``/``cov_m_beta``: its
+    covariance with each motor torque (N m rad/s). See ``expected_residual``.
+    """
+
+    sd: NDArray[np.float64]
+    cov_m_alpha: NDArray[np.float64]
+    cov_m_beta: NDArray[np.float64]
+
+    def take(self, mask: NDArray[np.bool_]) -> Ripple:
+        return Ripple(self.sd[mask], self.cov_m_alpha[mask], self.cov_m_beta[mask])
+
+
+@dataclass(frozen=True)
 class Samples:
     """The logged samples an equation-error fit uses (SI units)."""
 
@@ -30,14 +47,18 @@ class Samples:
     theta_dot: NDArray[np.float64]
     theta_ddot: NDArray[np.float64]
     single: bool = False
+    # the speed's spread within the filter's window (rad/s) and its covariances with
+    # the motor torques (N m rad/s); None: the speed is taken as constant there
+    ripple: Ripple | None = None
 
     @property
     def s(self) -> NDArray[np.float64]:
         return np.sign(self.theta_dot)
 
     def take(self, mask: NDArray[np.bool_]) -> Samples:
+        r = self.ripple.take(mask) if self.ripple is not None else None
         return Samples(self.tau_u[mask], self.tau_m_alpha[mask], self.tau_m_beta[mask],
-                       self.theta_dot[mask], self.theta_ddot[mask], self.single)  # fmt: skip
+                       self.theta_dot[mask], self.theta_ddot[mask], self.single, r)  # fmt: skip
 
     def __len__(self) -> int:
         return self.tau_u.size
@@ -64,6 +85,8 @@ def terms(p: PlantParams, x: Samples) -> dict[str, NDArray[np.float64]]:
     kb = p.r_theta / (db * p.r_beta) if not x.single else np.zeros_like(da)
     rhs = x.tau_u + x.tau_m_alpha * ka + x.tau_m_beta * kb
     resid = rhs - jt * x.theta_ddot - ct * x.theta_dot
+    if x.ripple is not None:
+        resid = expected_residual(p, x, resid)
     return {"D_a": da, "D_b": db, "J_T": jt, "C_T": ct, "k_a": ka, "k_b": kb, "rhs": rhs,
             "residual": resid}  # fmt: skip
 
@@ -75,3 +98,33 @@ def contact_ok(p: PlantParams, x: Samples) -> NDArray[np.bool_]:
         return n > 0.0
     na, nb = m.contact_forces_of(p, x.tau_m_alpha, x.tau_m_beta, x.theta_dot, x.theta_ddot)
     return (na > 0.0) & (nb > 0.0)
+
+
+def expected_residual(p: PlantParams, x: Samples,
+                      resid: NDArray[np.float64]) -> NDArray[np.float64]:  # fmt: skip
+    """The residual's mean over the filter's window, not its value at the mean speed.
+
+    Eq (7) is filtered, but its friction is nonlinear in the speed: where the speed
+    ripples within the window, the window's mean of ``tau_m k(theta_dot)`` is not
+    ``mean(tau_m) k(mean(theta_dot))``. The residual ``g`` is linear in the torques,
+    so to second order its mean is ``g + g_vv var/2 + sum_m k_m' cov(v, tau_m)``,
+    which is exactly the mean of ``g`` at the two points ``v +- sd``,
+    ``tau_m +- cov_m / sd`` (docs/estimators.md, "Speed ripple"). Only the samples
+    with a spread are evaluated again, both points in one call.
+    """
+    r = x.ripple
+    assert r is not None
+    sub = np.flatnonzero(r.sd > 0.0)
+    if not sub.size:
+        return resid
+    sd = r.sd[sub]
+    pm = np.concatenate([np.ones(sub.size), -np.ones(sub.size)])  # the two points
+    both = np.concatenate([sub, sub])
+    sd2 = np.concatenate([sd, sd])
+    pts = Samples(x.tau_u[both], x.tau_m_alpha[both] + pm * r.cov_m_alpha[both] / sd2,
+                  x.tau_m_beta[both] + pm * r.cov_m_beta[both] / sd2,
+                  x.theta_dot[both] + pm * sd2, x.theta_ddot[both], x.single)  # fmt: skip
+    g = terms(p, pts)["residual"]
+    out = resid.copy()
+    out[sub] = 0.5 * (g[: sub.size] + g[sub.size :])
+    return out

@@ -29,14 +29,14 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 from threadpoolctl import threadpool_limits
 
-from calib.estimators.derivatives import TRUNCATE, differentiate, filt, noise_gain
+from calib.estimators.derivatives import TRUNCATE, differentiate, filt, noise_gain, position_source
 from calib.estimators.diagnostics import (
     autocorrelation,
     band_99,
     cross_correlation,
     fit_percent,
 )
-from calib.estimators.equation import Samples, contact_ok, terms
+from calib.estimators.equation import Ripple, Samples, contact_ok, terms
 from calib.estimators.fitted import Fitted
 from calib.estimators.parameters import BOUNDS, ESTIMATED, EXCESS_OVER, MAX_REL_STD, METHOD_BIAS
 from calib.estimators.parameters import prior_std as default_prior_std
@@ -60,6 +60,9 @@ STRIBECK = {"mu_s_alpha", "mu_s_beta", "epsilon"}
 
 #: bounds of a parameter fitted as its excess over another (``EXCESS_OVER``: mu_s - mu_d)
 EXCESS_BOUNDS = (0.0, 0.3)
+#: how far the ripple's filter must average a channel's counts away: at
+#: ``2 pi width / T = RESOLVE`` a count every T s is attenuated to 1 % (``ripple_width``)
+RESOLVE = 3.0
 
 #: parameters of the beta worm, absent on a single-worm rig
 BETA = ("mu_s_beta", "mu_d_beta", "J_beta", "C_beta")
@@ -168,6 +171,13 @@ class LeastSquaresEstimator(Fitted):
             timing check's first refit; 0 otherwise).
         torque_shift: samples by which the motor torques alone are moved later (its
             second refit; 0 otherwise).
+        ripple_sigma_s: width (s) of the filter that resolves the speed's ripple
+            within the main filter's window, whose effect on the curved friction is
+            then modelled (``equation.expected_residual``); None: the narrowest that
+            averages the channel's counts away at ``min_speed`` (``ripple_width``);
+            0: not modelled.
+        max_ripple: a sample whose speed spreads by more than this fraction of its
+            value within the window is not used (stick-slip setting in).
     """
 
     sigma_s: float = 0.03
@@ -187,6 +197,8 @@ class LeastSquaresEstimator(Fitted):
     timing_shift: float = 0.0
     torque_shift: float = 0.0
     noise_bias: bool = True
+    ripple_sigma_s: float | None = None
+    max_ripple: float = 0.5
 
     cov_: NDArray[np.float64] | None = field(init=False, repr=False, compare=False)
     cov_names_: list[str] = field(init=False, repr=False, compare=False)
@@ -201,6 +213,9 @@ class LeastSquaresEstimator(Fitted):
         thin: list[float] = []
         dropped: list[float] = []
         sources: list[str] = []  # per run, the position channel used (derivatives)
+        unsteady_dropped: list[float] = []  # per run, share of the usable samples
+        modelled: list[float] = []  # per run, share of the kept samples with a ripple
+        widths: list[float] = []  # per run, s: the ripple's filter (0: not modelled)
         slow_time = np.zeros(2)  # s of usable slow sliding moving + and moving -
         for i, run in enumerate(runs):
             d = run.data
@@ -229,11 +244,18 @@ class LeastSquaresEstimator(Fitted):
                 # error of J_T w^2 T/2 (docs/estimators.md)
                 tu_f, thd, thdd = _mid(tu_f), _mid(thd), _mid(thdd)
             tma_f, tmb_f = f0(d["tau_m_alpha"].to_numpy()), f0(tmb)
+            ripple, unsteady = None, np.zeros(len(d), dtype=bool)
+            width = self.ripple_width(run, kin.resolution)
+            widths.append(width)
+            if width > 0.0:
+                ripple, unsteady = self._ripple(run, prior, kin, f0, width,
+                                                (d["tau_m_alpha"].to_numpy(), tmb),
+                                                (tma_f, tmb_f))  # fmt: skip
             if self.timing_shift:  # the timing check's refits (_timing_bias)
                 thd, thdd = _later(thd, self.timing_shift), _later(thdd, self.timing_shift)
             if self.torque_shift:
                 tma_f, tmb_f = _later(tma_f, self.torque_shift), _later(tmb_f, self.torque_shift)
-            x = Samples(tu_f, tma_f, tmb_f, thd, thdd, single)
+            x = Samples(tu_f, tma_f, tmb_f, thd, thdd, single, ripple)
             n = int(2 * TRUNCATE * sig) | 1
             slow = ~kin.valid | (np.abs(np.nan_to_num(kin.theta_dot)) < self.min_speed)
             guard = round(self.stop_guard_s / dt)
@@ -253,6 +275,11 @@ class LeastSquaresEstimator(Fitted):
             ok &= ~_dilate((check.stick_slip | check.unjudged) & slow_v, n // 2)
             dropped.append(float(np.mean(check.stick_slip[slow_v & kin.valid]))
                            if np.any(slow_v & kin.valid) else 0.0)  # fmt: skip
+            # a spread of more than ``max_ripple`` of the speed is not a ripple on
+            # steady sliding but stick-slip setting in, which no expansion describes
+            before = int(ok.sum())
+            ok &= ~unsteady
+            unsteady_dropped.append(1.0 - int(ok.sum()) / before if before else 0.0)
             ok &= np.arange(ok.size) % self.decimate == 0
             n_ok = int(ok.sum())
             cap = self.max_samples_per_run
@@ -264,6 +291,8 @@ class LeastSquaresEstimator(Fitted):
             else:
                 thin.append(1.0)
             parts.append(x.take(ok))
+            rippled = ripple.sd[ok] > 0.0 if ripple is not None else np.zeros(0, dtype=bool)
+            modelled.append(float(np.mean(rippled)) if rippled.size else 0.0)
             v_ok = np.nan_to_num(thd[ok])
             per_sample = dt * self.decimate * thin[-1]
             slow_time += per_sample * np.array(
@@ -276,16 +305,62 @@ class LeastSquaresEstimator(Fitted):
             ts.append(d["t"].to_numpy()[ok])
         if len({p.single for p in parts}) > 1:
             raise ValueError("cannot fit single-worm and dual-worm runs together")
+        ripple = None
+        if all(p.ripple is not None for p in parts):
+            ripple = Ripple(*(np.concatenate([getattr(p.ripple, f) for p in parts])
+                              for f in ("sd", "cov_m_alpha", "cov_m_beta")))  # fmt: skip
         cat = Samples(*(np.concatenate([getattr(p, f) for p in parts]) for f in
                         ("tau_u", "tau_m_alpha", "tau_m_beta", "theta_dot", "theta_ddot")),
-                      single=parts[0].single)  # fmt: skip
+                      single=parts[0].single, ripple=ripple)  # fmt: skip
         self._thin = float(np.max(thin))  # extra spacing of the kept samples (HAC lags)
         self._period = float(min(r.period for r in runs))  # s, for the HAC lags
         self._stick_slip = dropped  # per run: fraction of slow samples in stick-slip
         self._sources = sources
+        self._ripple_share = (widths, unsteady_dropped, modelled)
         self._slow_time = (float(slow_time[0]), float(slow_time[1]))
         return _Prepared(cat, float(np.median(su)), float(np.median(sm)), float(np.max(sv)),
                          float(np.max(sa)), np.concatenate(idx), np.concatenate(ts))  # fmt: skip
+
+    def ripple_width(self, run: Run, resolution: float) -> float:
+        """Width (s) of the filter that resolves the speed's ripple; 0: none does.
+
+        A channel counting every ``T`` s carries a ripple at 1/T that a Gaussian of
+        width s attenuates by ``exp(-(2 pi s / T)^2 / 2)``: at ``s = 3 q / (2 pi v)``
+        (q one count, ``T = q / v``) that is 1 % at speed v. The narrowest such filter
+        at ``min_speed`` (at least one period) lets the controller's ripple through
+        and not the counts; wider than half the main filter, there is no ripple left
+        to see, and none is modelled (docs/estimators.md, "Speed ripple").
+        """
+        if self.ripple_sigma_s is not None:
+            return self.ripple_sigma_s
+        width = max(run.period, RESOLVE * resolution / (2.0 * np.pi * self.min_speed))
+        return width if width <= 0.5 * self.sigma_s else 0.0
+
+    def _ripple(self, run: Run, prior: PlantParams, kin, f0, width: float, tau_m: tuple,
+                tau_m_f: tuple) -> tuple[Ripple, NDArray[np.bool_]]:  # fmt: skip
+        """The speed's spread within the filter's window, where friction curves.
+
+        From the same channel differentiated with a ``width`` filter
+        (``ripple_width``); a sample slower than ``RESOLVE q / (2 pi width)`` keeps
+        none, as there the counts would pass for ripple. Past the Stribeck region
+        friction is flat and the spread changes nothing. Also returns the samples
+        whose spread exceeds ``max_ripple`` of their speed (stick-slip setting in).
+        ``tau_m``: both motor torques (N m); ``tau_m_f``: the same through ``f0``.
+        """
+        v = np.nan_to_num(filt(run, position_source(run, prior)[0], width, 1))
+        vbar = f0(v)
+        var = np.clip(f0(v * v) - vbar**2, 0.0, None)
+        cov_a = f0(v * tau_m[0]) - vbar * tau_m_f[0]
+        cov_b = f0(v * tau_m[1]) - vbar * tau_m_f[1]
+        speed = np.abs(np.nan_to_num(kin.theta_dot))
+        resolved = speed >= RESOLVE * kin.resolution / (2.0 * np.pi * width)
+        sd = np.where(resolved, np.nan_to_num(np.sqrt(var)), 0.0)
+        sd[speed - sd >= self.stribeck_speed] = 0.0
+        unsteady = sd > self.max_ripple * speed
+        sd = np.minimum(sd, self.max_ripple * speed)  # v - sd keeps the direction
+        if run.metadata.get("torque_timing", "held") == "held":  # as theta_dot (_prepare)
+            sd, cov_a, cov_b = np.nan_to_num(_mid(sd)), _mid(cov_a), _mid(cov_b)
+        return Ripple(sd, np.nan_to_num(cov_a), np.nan_to_num(cov_b)), unsteady
 
     # ------------------------------------------------------------------ model
     @staticmethod
@@ -748,6 +823,13 @@ class LeastSquaresEstimator(Fitted):
             "residual_correlation_samples": float(self._tau),
             # per run, the angle channel differentiated (the finest: derivatives.py)
             "position_source": list(self._sources),
+            # per run: the samples dropped as stick-slip setting in, and the share of
+            # those kept whose window's speed ripple is modelled ("Speed ripple")
+            "ripple": {
+                "sigma_s": list(self._ripple_share[0]),
+                "unsteady_dropped": list(self._ripple_share[1]),
+                "modelled": list(self._ripple_share[2]),
+            },
             # Newey-West lags (kept samples) and the time they span, s: 4 sigma_s or just over
             "hac_lags": int(self._lags),
             "hac_lag_s": float(self._lags * self._period * self.decimate * self._thin),
