@@ -269,6 +269,26 @@ def test_speed_ripple_on_the_slow_plateaus_is_in_the_friction():
     assert abs(err(est, "epsilon")) < 0.5 * abs(err(flat, "epsilon"))
 
 
+def test_a_pooled_run_keeps_its_ripple_beside_one_without():
+    """Pooled with a log whose channel cannot resolve a ripple (its link at the
+    paper's 20 000 counts: the worms / N, which would need a 20 ms filter), the
+    matrix log keeps its modelled ripple, and the other one adds none."""
+    table1 = load_params(DATASETS / "params" / "paper-table1.yaml")
+    run = operation_log(Mismatch("epsilon x0.5", epsilon_scale=0.5), table1, seed=7).run
+    d = run.data.copy()
+    q = 2 * np.pi / 20_000
+    d["theta"] = np.floor(d["theta"].to_numpy() / q) * q
+    coarse = dataclasses.replace(run, data=d)
+    est = LeastSquaresEstimator(cross_validate=False)
+    alone = est._prepare([run], table1.plant).samples
+    pooled = est._prepare([run, coarse], table1.plant).samples
+    assert est._ripple_share[0] == [pytest.approx(3.0 / (2**20 * 0.001)), 0.0]
+    n = len(alone)
+    assert np.count_nonzero(alone.ripple.sd) > 0.3 * n
+    assert np.array_equal(pooled.ripple.sd[:n], alone.ripple.sd)
+    assert not np.any(pooled.ripple.sd[n:])
+
+
 def test_stick_slip_setting_in_is_dropped_by_its_ripple():
     """Matrix cell "velocity from the worm encoders", seed 7: the noisier speed
     feedback makes the joint stop now and then (5 stops/s), and around those stops

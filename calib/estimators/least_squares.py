@@ -305,9 +305,10 @@ class LeastSquaresEstimator(Fitted):
             ts.append(d["t"].to_numpy()[ok])
         if len({p.single for p in parts}) > 1:
             raise ValueError("cannot fit single-worm and dual-worm runs together")
-        ripple = None
-        if all(p.ripple is not None for p in parts):
-            ripple = Ripple(*(np.concatenate([getattr(p.ripple, f) for p in parts])
+        ripple = None  # a run without one joins a pool with one at zero spread
+        if any(p.ripple is not None for p in parts):
+            flat = [p.ripple or Ripple(*(np.zeros(len(p)),) * 3) for p in parts]
+            ripple = Ripple(*(np.concatenate([getattr(r, f) for r in flat])
                               for f in ("sd", "cov_m_alpha", "cov_m_beta")))  # fmt: skip
         cat = Samples(*(np.concatenate([getattr(p, f) for p in parts]) for f in
                         ("tau_u", "tau_m_alpha", "tau_m_beta", "theta_dot", "theta_ddot")),
