@@ -92,6 +92,15 @@ def test_sliding_speed_per_link_speed() -> None:
 # --------------------------------------------------------------------------- Stribeck
 
 
+def test_stribeck_decay_is_the_share_of_the_excess_left() -> None:
+    """At worm speed ``epsilon cos(gamma)`` a share 1/e of ``mu_s - mu_d`` is left,
+    1 at rest, the same either way; the equation error builds both worms' curves on it."""
+    knee = P.epsilon * np.cos(G)
+    assert m.stribeck_decay(0.0, P.epsilon, G) == 1.0
+    assert m.stribeck_decay(knee, P.epsilon, G) == pytest.approx(np.exp(-1.0), rel=1e-14)
+    assert m.stribeck_decay(-2 * knee, P.epsilon, G) == pytest.approx(np.exp(-2.0), rel=1e-14)
+
+
 @pytest.mark.parametrize("worm", ["alpha", "beta"])
 def test_mu_stribeck_curve(worm: str) -> None:
     mu_s, mu_d = getattr(P, f"mu_s_{worm}"), getattr(P, f"mu_d_{worm}")

@@ -12,6 +12,7 @@ the flank that resists the motion (``sigma = -s``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -63,18 +64,35 @@ class Samples:
     def __len__(self) -> int:
         return self.tau_u.size
 
+    @cached_property
+    def ripple_points(self) -> tuple[NDArray[np.int64], Samples]:
+        """The samples with a spread, and both points of each (``expected_residual``):
+        data only, built once per ``Samples``."""
+        r = self.ripple
+        assert r is not None
+        sub = np.flatnonzero(r.sd > 0.0)
+        pm = np.concatenate([np.ones(sub.size), -np.ones(sub.size)])
+        both = np.concatenate([sub, sub])
+        sd = r.sd[both]
+        tma = self.tau_m_alpha[both] + pm * r.cov_m_alpha[both] / sd
+        tmb = self.tau_m_beta[both] + pm * r.cov_m_beta[both] / sd
+        pts = Samples(self.tau_u[both], tma, tmb, self.theta_dot[both] + pm * sd,
+                      self.theta_ddot[both], self.single)  # fmt: skip
+        return sub, pts
+
 
 def terms(p: PlantParams, x: Samples) -> dict[str, NDArray[np.float64]]:
     """Every term of eq (7) at the samples: Deltas, J_T, C_T, right-hand side, residual."""
     s = x.s
     v = m.worm_speed(np.abs(x.theta_dot), p.r_theta, p.gamma)
-    mu_a = m.mu_stribeck(v, p.mu_s_alpha, p.mu_d_alpha, p.epsilon, p.gamma)
+    decay = m.stribeck_decay(v, p.epsilon, p.gamma)  # once for both worms
+    mu_a = p.mu_d_alpha + (p.mu_s_alpha - p.mu_d_alpha) * decay
     if x.single:
         da = m.delta(mu_a, s, p.gamma, -s)
         db = np.ones_like(da)
         jb, cb = 0.0, 0.0
     else:
-        mu_b = m.mu_stribeck(v, p.mu_s_beta, p.mu_d_beta, p.epsilon, p.gamma)
+        mu_b = p.mu_d_beta + (p.mu_s_beta - p.mu_d_beta) * decay
         da = m.delta(mu_a, s, p.gamma, 1.0)
         db = m.delta(mu_b, s, p.gamma, -1.0)
         jb, cb = p.J_beta, p.C_beta
@@ -112,18 +130,9 @@ def expected_residual(p: PlantParams, x: Samples,
     ``tau_m +- cov_m / sd`` (docs/estimators.md, "Speed ripple"). Only the samples
     with a spread are evaluated again, both points in one call.
     """
-    r = x.ripple
-    assert r is not None
-    sub = np.flatnonzero(r.sd > 0.0)
+    sub, pts = x.ripple_points
     if not sub.size:
         return resid
-    sd = r.sd[sub]
-    pm = np.concatenate([np.ones(sub.size), -np.ones(sub.size)])  # the two points
-    both = np.concatenate([sub, sub])
-    sd2 = np.concatenate([sd, sd])
-    pts = Samples(x.tau_u[both], x.tau_m_alpha[both] + pm * r.cov_m_alpha[both] / sd2,
-                  x.tau_m_beta[both] + pm * r.cov_m_beta[both] / sd2,
-                  x.theta_dot[both] + pm * sd2, x.theta_ddot[both], x.single)  # fmt: skip
     g = terms(p, pts)["residual"]
     out = resid.copy()
     out[sub] = 0.5 * (g[: sub.size] + g[sub.size :])

@@ -42,6 +42,12 @@ def mu_stribeck_c(v: ArrayLike, mu_s: float, mu_d: float, epsilon: float, cos_g:
     return mu_d + (mu_s - mu_d) * np.exp(-np.abs(v) / (epsilon * cos_g))
 
 
+def stribeck_decay(v: ArrayLike, epsilon: float, gamma: float) -> NDArray[np.float64]:
+    """``exp(-|v| / (epsilon cos gamma))``: the share of ``mu_s - mu_d`` left at worm
+    speed v (m/s), the same for both worms; ``mu = mu_d + (mu_s - mu_d) * decay``."""
+    return np.exp(-np.abs(np.asarray(v, dtype=float)) / (epsilon * np.cos(gamma)))
+
+
 def delta(mu: ArrayLike, s: ArrayLike, gamma: float, sigma: ArrayLike):
     """Mesh factor Delta of a flank (docs/model.md eq 6).
 
