@@ -83,7 +83,7 @@ from calib.estimators.matrix import (
 from calib.estimators.parameters import ESTIMATED, EXCESS_OVER
 from calib.model.params import ParameterFile, PlantParams, load_params
 from calib.sim.breakaway_test import breakaway_runs
-from calib.sim.mismatch import MATRIX
+from calib.sim.mismatch import MATRIX, operation_log
 from calib.sim.profiles import excitation
 from calib.sim.simulate import simulate
 
@@ -218,6 +218,20 @@ def speed(repeats: int) -> dict[str, Any]:
     with _one_blas_thread(), _spawn_pool(1) as pool:
         times, one_thread = pool.submit(_ls_times, repeats).result()
         ls_row("one_thread", "as shipped, OPENBLAS_NUM_THREADS=1", times)
+    # an operation log with a 20-bit link encoder: the speed ripple is modelled there
+    # (docs/estimators.md, "Speed ripple"), which the rig-sensor log above never does
+    op = operation_log(MATRIX[0], load_params(MATRIX_PRIOR), seed=3, duration=SPEED_S).run
+    LeastSquaresEstimator().fit([op], PRIOR)
+    for key, label, kw in (("op", "as shipped", {}), ("op_flat", "ripple_sigma_s=0", {})):
+        fit = lambda kw=kw: LeastSquaresEstimator(**kw).fit([op], PRIOR)  # noqa: E731
+        ts = _timed(fit, repeats)
+        med = float(np.median(ts))
+        ls_med[key] = med
+        rows.append(
+            f"| least squares | {label} | 10 min, 600 Hz, operation log, 2^20-count link "
+            f'(matrix cell "nominal", seed 3) | {med:.2f} ({len(ts)}, {min(ts):.2f}-'
+            f"{max(ts):.2f}) | 5 s or less: {'met' if med <= 5.0 else '**not met**'} |"
+        )
     listing, split, shipped = _profile_ls(run)
     same = max(abs(one_thread[n] / shipped[n] - 1.0) for n in ESTIMATED)
     # the EKF: the filter rate (decimate 6 = 100 Hz) and the full 600 Hz for accuracy
@@ -614,7 +628,11 @@ def main() -> None:
         + f"1-minute load average before / after the timings: {sp['load'][0]:.2f} / "
         f"{sp['load'][1]:.2f} (2 cores; above ~1 other work competed with the timed runs). "
         "The EKF's decimation to 100 Hz is checked against its 600 Hz run on the same log "
-        "(final mu_d errors in the configuration column)."
+        "(final mu_d errors in the configuration column). The operation log's rows time "
+        "the one case the rig-sensor log cannot show: with a 20-bit link encoder the "
+        f"slow plateaus' speed ripple is modelled, {ls.get('op', float('nan')):.2f} s "
+        f"against {ls.get('op_flat', float('nan')):.2f} s without it "
+        '(docs/estimators.md, "Speed ripple").'
     )
     body = "\n".join([
         f"`python benchmarks/bench_estimators.py` (defaults: {args.seeds} seeds, "

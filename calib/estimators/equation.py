@@ -124,9 +124,9 @@ def expected_residual(p: PlantParams, x: Samples,
 
     Eq (7) is filtered, but its friction is nonlinear in the speed: where the speed
     ripples within the window, the window's mean of ``tau_m k(theta_dot)`` is not
-    ``mean(tau_m) k(mean(theta_dot))``. The residual ``g`` is linear in the torques,
-    so to second order its mean is ``g + g_vv var/2 + sum_m k_m' cov(v, tau_m)``,
-    which is exactly the mean of ``g`` at the two points ``v +- sd``,
+    ``mean(tau_m) k(mean(theta_dot))``. The residual ``r`` is linear in the torques,
+    so to second order its mean is ``r + r_vv var/2 + sum_m k_m' cov(v, tau_m)``,
+    which is exactly the mean of ``r`` at the two points ``v +- sd``,
     ``tau_m +- cov_m / sd`` (docs/estimators.md, "Speed ripple"). Only the samples
     with a spread are evaluated again, both points in one call.
     """
