@@ -4,8 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+import pytest
 
-from calib.estimators.derivatives import differentiate, filt, kernels, noise_gain, position_source
+from calib.estimators.derivatives import (
+    _grid,
+    differentiate,
+    filt,
+    kernels,
+    noise_gain,
+    pattern_count,
+    position_source,
+)
+from calib.io import read_run
 from calib.io.run import Run
 from calib.model.params import PlantParams
 
@@ -94,3 +104,20 @@ def test_the_finest_position_channel_is_used():
     assert abs(kin.resolution - 2 * np.pi / 2**20) < 1e-3 * 2 * np.pi / 2**20
     # a link channel not on a grid (an ideal simulation's) is not compared
     assert position_source(_worm_run(None), p)[1] == "worm encoders / N"
+
+
+def test_the_count_pattern_is_the_coarser_worms():
+    """The shipped worn-excite log's two 2000-count worms interleave: their average /
+    N steps at half a count, but its pattern repeats at the full count, and that is
+    what the speed ripple's filter must average away (docs/estimators.md, "Speed
+    ripple"): 2 pi / (2000 N), which needs a 20 ms filter, wider than half the 30 ms
+    one, so no ripple is modelled on it."""
+    from pathlib import Path
+
+    p = PlantParams()
+    run = read_run(Path(__file__).resolve().parents[1] / "datasets" / "logs" / "worn-excite.mcap")
+    x, name = position_source(run, p)
+    assert name == "worm encoders / N"
+    count = 2 * np.pi / (2000 * p.N)
+    assert _grid(x) == pytest.approx(count / 2, rel=1e-6)
+    assert pattern_count(run, p) == pytest.approx(count, rel=1e-6)

@@ -68,6 +68,25 @@ def position_source(run: Run, plant: PlantParams) -> tuple[NDArray[np.float64], 
     return x, name
 
 
+def pattern_count(run: Run, plant: PlantParams) -> float:
+    """The count (rad at the link) whose pattern the position channel carries.
+
+    A channel's own count; for the average of both worms / N, the coarser worm's.
+    The average steps at half a count where the two encoders' edges interleave, but
+    unless they are offset by exactly half a count its pattern still repeats at the
+    full count, and that is what a filter must average away (the speed ripple's
+    width, least squares' ``ripple_width``). A channel not on a grid: its smallest step.
+    """
+    x, name = position_source(run, plant)
+    d = run.data
+    if name == "worm encoders / N":
+        q = max(_grid(d["phi_alpha"].to_numpy()) / plant.N,
+                _grid(d["phi_beta"].to_numpy()) / plant.N_beta)  # fmt: skip
+    else:
+        q = _grid(x)
+    return q if q > 0.0 else _resolution(x)
+
+
 def _resolution(x: NDArray[np.float64]) -> float:
     steps = np.abs(np.diff(x))
     steps = steps[steps > 1e-15]

@@ -29,7 +29,14 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 from threadpoolctl import threadpool_limits
 
-from calib.estimators.derivatives import TRUNCATE, differentiate, filt, noise_gain, position_source
+from calib.estimators.derivatives import (
+    TRUNCATE,
+    differentiate,
+    filt,
+    noise_gain,
+    pattern_count,
+    position_source,
+)
 from calib.estimators.diagnostics import (
     autocorrelation,
     band_99,
@@ -249,10 +256,11 @@ class LeastSquaresEstimator(Fitted):
                 tu_f, thd, thdd = _mid(tu_f), _mid(thd), _mid(thdd)
             tma_f, tmb_f = f0(d["tau_m_alpha"].to_numpy()), f0(tmb)
             ripple, unsteady = None, np.zeros(len(d), dtype=bool)
-            width = self.ripple_width(run, kin.resolution)
+            q_pattern = pattern_count(run, prior)  # the counts a ripple filter must average
+            width = self.ripple_width(run, q_pattern)
             widths.append(width)
             if width > 0.0:
-                ripple, unsteady = self._ripple(run, prior, kin, f0, width,
+                ripple, unsteady = self._ripple(run, prior, kin, f0, width, q_pattern,
                                                 (d["tau_m_alpha"].to_numpy(), tmb),
                                                 (tma_f, tmb_f))  # fmt: skip
             if self.timing_shift:  # the timing check's refits (_timing_bias)
@@ -329,6 +337,8 @@ class LeastSquaresEstimator(Fitted):
     def ripple_width(self, run: Run, resolution: float) -> float:
         """Width (s) of the filter that resolves the speed's ripple; 0: none does.
 
+        ``resolution``: the channel's ``derivatives.pattern_count`` (rad).
+
         A channel counting every ``T`` s carries a ripple at 1/T that a Gaussian of
         width s attenuates by ``exp(-(2 pi s / T)^2 / 2)``: at ``s = 3 q / (2 pi v)``
         (q one count, ``T = q / v``) that is 1 % at speed v. The narrowest such filter
@@ -342,8 +352,8 @@ class LeastSquaresEstimator(Fitted):
         cap = self.sigma_s if self.ripple_cap_s is None else self.ripple_cap_s
         return width if width <= 0.5 * cap else 0.0
 
-    def _ripple(self, run: Run, prior: PlantParams, kin, f0, width: float, tau_m: tuple,
-                tau_m_f: tuple) -> tuple[Ripple, NDArray[np.bool_]]:  # fmt: skip
+    def _ripple(self, run: Run, prior: PlantParams, kin, f0, width: float, q: float,
+                tau_m: tuple, tau_m_f: tuple) -> tuple[Ripple, NDArray[np.bool_]]:  # fmt: skip
         """The speed's spread within the filter's window, where friction curves.
 
         From the same channel differentiated with a ``width`` filter
@@ -351,7 +361,8 @@ class LeastSquaresEstimator(Fitted):
         none, as there the counts would pass for ripple. Past the Stribeck region
         friction is flat and the spread changes nothing. Also returns the samples
         whose spread exceeds ``max_ripple`` of their speed (stick-slip setting in).
-        ``tau_m``: both motor torques (N m); ``tau_m_f``: the same through ``f0``.
+        ``q``: the channel's ``pattern_count`` (rad); ``tau_m``: both motor torques
+        (N m); ``tau_m_f``: the same through ``f0``.
         """
         v = np.nan_to_num(filt(run, position_source(run, prior)[0], width, 1))
         vbar = f0(v)
@@ -359,7 +370,7 @@ class LeastSquaresEstimator(Fitted):
         cov_a = f0(v * tau_m[0]) - vbar * tau_m_f[0]
         cov_b = f0(v * tau_m[1]) - vbar * tau_m_f[1]
         speed = np.abs(np.nan_to_num(kin.theta_dot))
-        resolved = speed >= RESOLVE * kin.resolution / (2.0 * np.pi * width)
+        resolved = speed >= RESOLVE * q / (2.0 * np.pi * width)
         sd = np.where(resolved, np.nan_to_num(np.sqrt(var)), 0.0)
         sd[speed - sd >= self.stribeck_speed] = 0.0
         unsteady = sd > self.max_ripple * speed
