@@ -291,24 +291,31 @@ def test_a_pooled_run_keeps_its_ripple_beside_one_without():
 
 def test_stick_slip_setting_in_is_dropped_by_its_ripple():
     """Matrix cell "velocity from the worm encoders", seed 7: the noisier speed
-    feedback makes the joint stop now and then (5 stops/s), and around those stops
-    the window's speed spreads by more than half its value, which no expansion
-    describes and the stick-slip windows (docs/estimators.md) did not all catch.
-    Kept, they took ``mu_s_alpha`` to -6.6 % and ``epsilon`` to +22 %; dropped (4 %
-    of the usable samples), both meet the README's 3 % and 15 %."""
+    feedback makes the joint stop now and then (5 stops/s). Around those stops the
+    window's speed spreads by more than half its value, which no expansion
+    describes: where the ripple is resolved, such a sample and the slow samples of
+    its 0.25 s window are dropped (19 % of the usable samples here), in place of the
+    worm encoders' window check. Judged so, ``mu_s_alpha`` and ``epsilon`` meet the
+    README's 3 % and 15 % (-0.5 / +1.5 %); with no judgement they were -6.7 / +40 %,
+    and with the worm encoders' check -5.2 / +14 % (docs/estimators.md, "Speed
+    ripple")."""
     table1 = load_params(DATASETS / "params" / "paper-table1.yaml")
     case = Mismatch("velocity from the worm encoders", velocity_source="worm", steady=None)
     truth = case.truth(table1.plant)
     run = operation_log(case, table1, seed=7).run
-    est = LeastSquaresEstimator(cross_validate=False).fit([run], table1.plant)
-    kept = LeastSquaresEstimator(cross_validate=False, max_ripple=1e9).fit([run], table1.plant)
-    assert 0.01 < est.diagnostics_["ripple"]["unsteady_dropped"][0] < 0.1
-    assert kept.diagnostics_["ripple"]["unsteady_dropped"] == [0.0]
-    for e, ok in ((est, True), (kept, False)):
-        assert e.identified_["mu_s_alpha"] and e.identified_["epsilon"]
+    fits = {
+        "ripple": LeastSquaresEstimator(cross_validate=False),
+        "none": LeastSquaresEstimator(cross_validate=False, max_ripple=1e9),
+        "worm encoders": LeastSquaresEstimator(cross_validate=False, ripple_sigma_s=0.0),
+    }
+    fits = {k: e.fit([run], table1.plant) for k, e in fits.items()}
+    assert 0.05 < fits["ripple"].diagnostics_["ripple"]["unsteady_dropped"][0] < 0.4
+    assert fits["none"].diagnostics_["ripple"]["unsteady_dropped"] == [0.0]
+    for key, e in fits.items():
+        assert e.identified_["mu_s_alpha"] and e.identified_["epsilon"], key
         mu_s = abs(e.params_["mu_s_alpha"] / truth.mu_s_alpha - 1.0)
         eps = abs(e.params_["epsilon"] / truth.epsilon - 1.0)
-        assert (mu_s < 0.03 and eps < 0.15) == ok, (mu_s, eps)
+        assert (mu_s < 0.03 and eps < 0.15) == (key == "ripple"), (key, mu_s, eps)
 
 
 @pytest.mark.parametrize("worm_counts", [2000, 128_000])

@@ -184,7 +184,9 @@ class LeastSquaresEstimator(Fitted):
             averages the channel's counts away at ``min_speed`` (``ripple_width``);
             0: not modelled.
         max_ripple: a sample whose speed spreads by more than this fraction of its
-            value within the window is not used (stick-slip setting in).
+            value within the window is stick-slip setting in: where the ripple is
+            modelled it, and the slow samples of its ``WINDOW_S`` window, are not used
+            (in place of the worm encoders' check, ``sliding.stick_slip``).
         ripple_cap_s: the main filter width against which ``ripple_width`` judges
             whether a ripple can be seen (None: ``sigma_s``; the filter check's wider
             refit keeps the shipped fit's, so that it changes the filter alone).
@@ -224,7 +226,8 @@ class LeastSquaresEstimator(Fitted):
         thin: list[float] = []
         dropped: list[float] = []
         sources: list[str] = []  # per run, the position channel used (derivatives)
-        unsteady_dropped: list[float] = []  # per run, share of the usable samples
+        unsteady_dropped: list[float] = []  # per run, share of the usable samples the
+        # ripple's stick-slip judgement dropped (0 where no ripple is modelled)
         modelled: list[float] = []  # per run, share of the kept samples with a ripple
         widths: list[float] = []  # per run, s: the ripple's filter (0: not modelled)
         slow_time = np.zeros(2)  # s of usable slow sliding moving + and moving -
@@ -282,16 +285,23 @@ class LeastSquaresEstimator(Fitted):
             # balance: drop their slow samples, and only those. A window of fast motion
             # is flagged across a reversal, where the counts turn back, and is fine
             # (calib/estimators/sliding.py; docs/estimators.md, "Stick-slip per window")
-            check = stick_slip(run, prior.N, prior.N_beta)
             slow_v = np.abs(np.nan_to_num(kin.theta_dot)) < self.stribeck_speed
-            ok &= ~_dilate((check.stick_slip | check.unjudged) & slow_v, n // 2)
-            dropped.append(float(np.mean(check.stick_slip[slow_v & kin.valid]))
-                           if np.any(slow_v & kin.valid) else 0.0)  # fmt: skip
-            # a spread of more than ``max_ripple`` of the speed is not a ripple on
-            # steady sliding but stick-slip setting in, which no expansion describes
             before = int(ok.sum())
-            ok &= ~unsteady
-            unsteady_dropped.append(1.0 - int(ok.sum()) / before if before else 0.0)
+            if ripple is None:  # the worm encoders' count crossings judge each window
+                check = stick_slip(run, prior.N, prior.N_beta)
+                flagged = check.stick_slip
+                ok &= ~_dilate((check.stick_slip | check.unjudged) & slow_v, n // 2)
+            else:
+                # the finer channel judges them: a spread of more than ``max_ripple`` of
+                # the speed is not a ripple on steady sliding but stick-slip setting in,
+                # which no expansion describes; its window's slow samples go with it
+                # (docs/estimators.md, "Speed ripple")
+                flagged = _dilate(unsteady, round(WINDOW_S / dt / 2))
+                ok &= ~(flagged & slow_v) & ~unsteady
+            lost_share = 1.0 - int(ok.sum()) / before if before else 0.0
+            unsteady_dropped.append(lost_share if ripple is not None else 0.0)
+            dropped.append(float(np.mean(flagged[slow_v & kin.valid]))
+                           if np.any(slow_v & kin.valid) else 0.0)  # fmt: skip
             ok &= np.arange(ok.size) % self.decimate == 0
             n_ok = int(ok.sum())
             cap = self.max_samples_per_run
@@ -842,8 +852,9 @@ class LeastSquaresEstimator(Fitted):
             "residual_correlation_samples": float(self._tau),
             # per run, the angle channel differentiated (the finest: derivatives.py)
             "position_source": list(self._sources),
-            # per run: the samples dropped as stick-slip setting in, and the share of
-            # those kept whose window's speed ripple is modelled ("Speed ripple")
+            # per run: the ripple filter's width, the usable samples dropped as
+            # stick-slip by the ripple's judgement, and the share of those kept whose
+            # window's speed ripple is modelled ("Speed ripple")
             "ripple": {
                 "sigma_s": list(self._ripple_share[0]),
                 "unsteady_dropped": list(self._ripple_share[1]),
