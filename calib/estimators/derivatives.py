@@ -39,6 +39,8 @@ class Kinematics:
     source: str
     resolution: float  # rad at the link of one count of the source
     sigma_s: float  # filter width, s
+    position: NDArray[np.float64]  # the source's unfiltered angle, rad
+    pattern: float  # rad: the count whose pattern the source carries (pattern_count)
 
 
 def position_source(run: Run, plant: PlantParams) -> tuple[NDArray[np.float64], str]:
@@ -77,7 +79,11 @@ def pattern_count(run: Run, plant: PlantParams) -> float:
     full count, and that is what a filter must average away (the speed ripple's
     width, least squares' ``ripple_width``). A channel not on a grid: its smallest step.
     """
-    x, name = position_source(run, plant)
+    return _pattern(run, plant, *position_source(run, plant))
+
+
+def _pattern(run: Run, plant: PlantParams, x: NDArray[np.float64], name: str) -> float:
+    """``pattern_count`` of the channel ``x`` that ``position_source`` named ``name``."""
     d = run.data
     if name == "worm encoders / N":
         q = max(_grid(d["phi_alpha"].to_numpy()) / plant.N,
@@ -159,4 +165,5 @@ def differentiate(run: Run, plant: PlantParams, sigma_s: float = 0.03,
     for seg in run.segments(gap_periods):
         valid[seg.start : seg.start + edge] = False
         valid[max(seg.stop - edge, seg.start) : seg.stop] = False
-    return Kinematics(th, thd, thdd, valid, name, _resolution(x), sigma_s)
+    return Kinematics(th, thd, thdd, valid, name, _resolution(x), sigma_s, x,
+                      _pattern(run, plant, x, name))  # fmt: skip

@@ -29,14 +29,7 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 from threadpoolctl import threadpool_limits
 
-from calib.estimators.derivatives import (
-    TRUNCATE,
-    differentiate,
-    filt,
-    noise_gain,
-    pattern_count,
-    position_source,
-)
+from calib.estimators.derivatives import TRUNCATE, differentiate, filt, noise_gain
 from calib.estimators.diagnostics import (
     autocorrelation,
     band_99,
@@ -259,11 +252,10 @@ class LeastSquaresEstimator(Fitted):
                 tu_f, thd, thdd = _mid(tu_f), _mid(thd), _mid(thdd)
             tma_f, tmb_f = f0(d["tau_m_alpha"].to_numpy()), f0(tmb)
             ripple, unsteady = None, np.zeros(len(d), dtype=bool)
-            q_pattern = pattern_count(run, prior)  # the counts a ripple filter must average
-            width = self.ripple_width(run, q_pattern)
+            width = self.ripple_width(run, kin.pattern)  # the counts it must average away
             widths.append(width)
             if width > 0.0:
-                ripple, unsteady = self._ripple(run, prior, kin, f0, width, q_pattern,
+                ripple, unsteady = self._ripple(run, kin, f0, width,
                                                 (d["tau_m_alpha"].to_numpy(), tmb),
                                                 (tma_f, tmb_f))  # fmt: skip
             if self.timing_shift:  # the timing check's refits (_timing_bias)
@@ -359,11 +351,15 @@ class LeastSquaresEstimator(Fitted):
         if self.ripple_sigma_s is not None:
             return self.ripple_sigma_s
         width = max(run.period, RESOLVE * resolution / (2.0 * np.pi * self.min_speed))
-        cap = self.sigma_s if self.ripple_cap_s is None else self.ripple_cap_s
-        return width if width <= 0.5 * cap else 0.0
+        return width if width <= 0.5 * self._ripple_cap else 0.0
 
-    def _ripple(self, run: Run, prior: PlantParams, kin, f0, width: float, q: float,
-                tau_m: tuple, tau_m_f: tuple) -> tuple[Ripple, NDArray[np.bool_]]:  # fmt: skip
+    @property
+    def _ripple_cap(self) -> float:
+        """s: the main filter width ``ripple_width`` is judged against (``ripple_cap_s``)."""
+        return self.sigma_s if self.ripple_cap_s is None else self.ripple_cap_s
+
+    def _ripple(self, run: Run, kin, f0, width: float, tau_m: tuple,
+                tau_m_f: tuple) -> tuple[Ripple, NDArray[np.bool_]]:  # fmt: skip
         """The speed's spread within the filter's window, where friction curves.
 
         From the same channel differentiated with a ``width`` filter
@@ -371,16 +367,17 @@ class LeastSquaresEstimator(Fitted):
         none, as there the counts would pass for ripple. Past the Stribeck region
         friction is flat and the spread changes nothing. Also returns the samples
         whose spread exceeds ``max_ripple`` of their speed (stick-slip setting in).
-        ``q``: the channel's ``pattern_count`` (rad); ``tau_m``: both motor torques
-        (N m); ``tau_m_f``: the same through ``f0``.
+        ``kin``: the channel's main-filter kinematics (its ``pattern``, rad, is the
+        count q); ``tau_m``: both motor torques (N m); ``tau_m_f``: the same through
+        ``f0``.
         """
-        v = np.nan_to_num(filt(run, position_source(run, prior)[0], width, 1))
+        v = np.nan_to_num(filt(run, kin.position, width, 1))
         vbar = f0(v)
         var = np.clip(f0(v * v) - vbar**2, 0.0, None)
         cov_a = f0(v * tau_m[0]) - vbar * tau_m_f[0]
         cov_b = f0(v * tau_m[1]) - vbar * tau_m_f[1]
         speed = np.abs(np.nan_to_num(kin.theta_dot))
-        resolved = speed >= RESOLVE * q / (2.0 * np.pi * width)
+        resolved = speed >= RESOLVE * kin.pattern / (2.0 * np.pi * width)
         sd = np.where(resolved, np.nan_to_num(np.sqrt(var)), 0.0)
         sd[speed - sd >= self.stribeck_speed] = 0.0
         unsteady = sd > self.max_ripple * speed
@@ -695,10 +692,9 @@ class LeastSquaresEstimator(Fitted):
         wide = FILTER_FACTOR * self.sigma_s
         # the same parameters free, whatever their std there: a parameter the refit
         # froze would move the others by the prior's error, not by the filter
-        cap = self.sigma_s if self.ripple_cap_s is None else self.ripple_cap_s
         shift, systematic = self._refit_shift(
             runs, prior, frozen, STRIBECK, sigma_s=wide, max_rel_std=np.inf, max_rel_std_of={},
-            ripple_cap_s=cap,
+            ripple_cap_s=self._ripple_cap,
         )  # fmt: skip
         self.diagnostics_["filter"] = {"sigma_s": wide, "shift": shift,
                                        "systematic_std": systematic}  # fmt: skip
