@@ -959,7 +959,8 @@ def hac_covariance(jac: NDArray, r: NDArray, lags: int) -> NDArray:
         c = g[:-lag].T @ g[lag:]
         meat += w * (c + c.T)
     a_inv = np.linalg.pinv(jac.T @ jac)
-    return a_inv @ meat @ a_inv
+    cov = a_inv @ meat @ a_inv
+    return 0.5 * (cov + cov.T)  # symmetric to the last bit (the file stores one triangle)
 
 
 def integrated_autocorrelation(r: NDArray[np.float64], max_lag: int = 200) -> float:
