@@ -92,6 +92,7 @@ _API: dict[str, str] = {
     # estimate
     "estimate": "calib.estimators.api",
     "ESTIMATORS": "calib.estimators.api",
+    "JOB_ESTIMATOR": "calib.estimators.api",
     "Estimate": "calib.estimators.result",
     "NotFittedError": "calib.estimators.fitted",
     "Parameter": "calib.estimators.parameters",

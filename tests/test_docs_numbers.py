@@ -70,6 +70,12 @@ def test_estimator_thresholds_and_floors():
     )
     ekf = float(find(r"the filter uses only motion above ([0-9.]+) rad/s", est))
     assert ekf == DriftEKF().min_speed == STRIBECK_SPEED
+    # ls+oe's gate: the output error's Stribeck curve is refused beyond AGREE_Z on AGREE_ON
+    from calib.estimators.output_error import AGREE_ON, AGREE_Z
+
+    gate = float(find(r"`mu_d` or a worm inertia by more than ([0-9.]+) combined std", est))
+    assert gate == AGREE_Z
+    assert set(AGREE_ON) == {"mu_d_alpha", "mu_d_beta", "J_alpha", "J_beta"}
 
 
 # --------------------------------------------------------------------------- calibrate
@@ -95,6 +101,12 @@ def test_validation_criteria_quoted_in_calibrate_md():
     assert int(find(r"drawn `--draws` times \(default (\d+);", cal)) == (
         option_default("calibrate", "--draws")
     )
+    # the jobs' estimator, as the page names it
+    from calib.estimators.api import JOB_ESTIMATOR
+
+    default = find(r"estimates \(default `([a-z+]+)`", cal)
+    assert default == JOB_ESTIMATOR == option_default("calibrate", "--estimator")
+    assert option_default("recalibrate", "--estimator") == JOB_ESTIMATOR
     band = float(find(r"speed band \(Stribeck below ([0-9.]+) rad/s", cal))
     from calib.validation.data_gate import STRIBECK_SPEED as GATE_STRIBECK
 

@@ -2,7 +2,9 @@
 
 Every cell of ``calib.sim.mismatch.MATRIX`` is simulated for ``SEEDS`` (60 s
 closed-loop logs of ordinary use, controller and prior on the paper's Table 1)
-and estimated by least squares (as ``calibrate``) and by the EKF. The criteria
+and estimated by least squares (as ``calibrate``) and by the EKF; the two cells where
+least squares leaves the Stribeck curve at the prior (``FILLED_CELLS``) also by
+``ls+oe``, which fills it from the output error. The criteria
 are the issue's, not looser (``calib.estimators.matrix``): for every identified
 parameter rms z <= 1.5 and |z| <= 3 in >= 95 % of the seeds (with two seeds: both),
 every estimate of mu_d within 0.5 %, mu_s within 3 %, epsilon within 15 %,
@@ -60,6 +62,11 @@ LS_FAILING_TODAY: dict[tuple[str, str], str] = {
 }
 
 
+#: the cells where least squares leaves the Stribeck curve at the prior at ``SEEDS``:
+#: there ``ls+oe`` fills it from the output error
+FILLED_CELLS = ("mu_s/mu_d x0.85", "stick-slip (20 000-count link encoder)")
+
+
 @pytest.fixture(scope="module")
 def prior_file() -> ParameterFile:
     return load_params(PRIOR)
@@ -69,6 +76,13 @@ def prior_file() -> ParameterFile:
 def results(prior_file: ParameterFile) -> dict[str, list[CellResult]]:
     """Every cell at ``SEEDS``: the truth, both estimators, the sliding statistics."""
     return {c.name: [run_cell(c, s, prior_file) for s in SEEDS] for c in MATRIX}
+
+
+@pytest.fixture(scope="module")
+def filled(prior_file: ParameterFile) -> dict[str, list[CellResult]]:
+    """``FILLED_CELLS`` at ``SEEDS``, estimated as calibrate does (``ls+oe``)."""
+    cells = [c for c in MATRIX if c.name in FILLED_CELLS]
+    return {c.name: [run_cell(c, s, prior_file, ("ls+oe",)) for s in SEEDS] for c in cells}
 
 
 def _cases(params: tuple[str, ...], failing: dict[tuple[str, str], str]) -> list:
@@ -135,6 +149,23 @@ def test_least_squares_meets_the_criteria(
 ) -> None:
     stats = summarize(results[case.name], "ls")
     assert failures(case, stats, "ls", name) == [], stats[name]
+
+
+@pytest.mark.parametrize(
+    ("case", "name"),
+    [c for c in _cases(ESTIMATED, {}) if c.values[0].name in FILLED_CELLS],
+)
+def test_ls_plus_oe_fills_the_stribeck_curve_and_meets_the_criteria(
+    filled: dict[str, list[CellResult]], case: Mismatch, name: str
+) -> None:
+    """Where least squares has no Stribeck curve (stick-slip drops the slow windows;
+    at x0.85 there is no excess for eq (7) to fit), ``ls+oe`` takes it from the output
+    error, and what it takes meets the same criteria (20 seeds: benchmarks/RESULTS.md,
+    "Mismatch matrix (ls+oe)")."""
+    stats = summarize(filled[case.name], "ls+oe")
+    if name in ("mu_s_alpha", "mu_s_beta", "epsilon"):
+        assert stats[name]["identified"] == 1.0, stats[name]
+    assert failures(case, stats, "ls+oe", name) == [], stats[name]
 
 
 @pytest.mark.parametrize(("case", "name"), _cases(EKF_PARAMS, {}))

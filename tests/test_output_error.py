@@ -16,7 +16,7 @@ import pytest
 from typer.testing import CliRunner
 
 from calib.cli.main import app
-from calib.estimators.output_error import OutputErrorEstimator, cross_check
+from calib.estimators.output_error import OutputErrorEstimator, cross_check, disagreement
 from calib.io.csv_log import write_csv
 from calib.model.params import load_params
 from calib.sim.mismatch import Mismatch, operation_log
@@ -32,7 +32,7 @@ STICK_SLIP = Mismatch("stickslip", velocity_source="worm", position_source="link
 #: 0.5 %. Physics: a breakaway's run-up through the Stribeck curve takes ~0.1 s, and
 #: 1 % of mu_d moves the end of a 0.25 s window by ~3 counts against ~0.3 count of
 #: integrated torque noise, so 60 windows resolve mu_d to ~0.05 % and mu_s, epsilon
-#: to a few % (measured: +1.1 / +0.7 %, -8.7 %, +0.09 / +0.05 %)
+#: to a few % (measured: +0.9 / +0.9 %, -3.6 %, +0.28 / +0.30 %)
 TOL = {"mu_s_alpha": 0.03, "mu_s_beta": 0.03, "epsilon": 0.15, "mu_d_alpha": 0.005,
        "mu_d_beta": 0.005}  # fmt: skip
 
@@ -55,21 +55,20 @@ def test_steady_sliding_meets_the_issue_tolerances(steady):
         assert abs(err) < tol, (name, err)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "on the merged matrix's steady log (link speed at 40 Hz from a 2^20-count encoder, worm "
-        "position) J_beta is 3.06 std off: the OE std is not yet honest everywhere"
-    ),
-)
 def test_steady_sliding_errors_within_3_std(steady):
-    # 3 std: the HAC std plus the floor (OE_FLOOR); a Gaussian error leaves it in
-    # 0.3 % of cases, so a failure means the std is not honest
+    # 3 std: the HAC std, the floor (OE_FLOOR) and the prior check's shift; a Gaussian
+    # error leaves it in 0.3 % of cases, so a failure means the std is not honest
     oe, truth = steady
     for name, ok in oe.identified_.items():
         if ok:
             err = oe.params_[name] - getattr(truth, name)
             assert abs(err) <= 3 * oe.std_[name], (name, err, oe.std_[name])
+    # the fit drifts along the mu_d-damping valley (J_alpha +2.0 %); the refit from
+    # its own result moves J_alpha by -0.9 %, and without that shift in the std the
+    # error would be 4.2 std (the matrix's steady log was 3.06 std off before the check)
+    shift = oe.diagnostics_["prior_check"]["shift"]
+    err = oe.params_["J_alpha"] - truth.J_alpha
+    assert abs(err) > 3 * np.sqrt(oe.std_["J_alpha"] ** 2 - shift["J_alpha"] ** 2)
     # J_theta and C_theta are never fitted (~1 % of the reflected worm terms)
     assert not oe.identified_["J_theta"] and not oe.identified_["C_theta"]
     assert oe.cov_ is not None and oe.cov_.shape == (len(oe.cov_names_),) * 2
@@ -120,8 +119,9 @@ def test_stribeck_curve_not_identified_without_slow_motion(steady_log):
     reason=(
         "the matrix's stick-slip cell (the 20 000-count link encoder in the position loop) "
         "passes the residual-variance check (0.3-0.7): OE identifies everything there. Its "
-        "mu_s/epsilon there are right in 10 of 12 seeds (ls+oe uses them), but its mu_d std "
-        "is short in 9 of 24 (benchmarks/RESULTS.md, 'Output error where least squares "
+        "mu_s/epsilon there meet the criteria in the 17 of 20 seeds ls+oe takes them from "
+        "(3 refused: OE's mu_d disagrees with least squares), but its own mu_d is beyond 3 "
+        "std in 5 of 40 (benchmarks/RESULTS.md, 'Output error where least squares "
         "refuses'), so a refusal of mu_d is still what this test asks"
     ),
 )
@@ -196,3 +196,59 @@ def test_calibrate_with_ls_plus_oe_writes_the_stribeck_curve_of_a_stick_slip_log
         assert abs(err / getattr(truth, name)) < TOL[name], (name, err)
         assert abs(err) <= 3 * d["std"][name], (name, err, d["std"][name])
     assert load_params(out).plant.mu_s_alpha == pytest.approx(d["params"]["mu_s_alpha"])
+
+
+def test_disagreement_names_the_worst_of_mu_d_and_j_beyond_three_std():
+    cross = {"mu_d_alpha": {"z": -3.4}, "J_beta": {"z": 4.1}, "C_alpha": {"z": 9.0},
+             "mu_s_alpha": {"z": -7.0}, "mu_d_beta": {"z": 2.9}}  # fmt: skip
+    # C and mu_s are not least squares' strong parameters: they do not count
+    assert disagreement(cross) == ("J_beta", 4.1)
+    assert disagreement({"mu_d_alpha": {"z": 3.0}, "J_alpha": {"z": -2.0}}) is None
+    assert disagreement({}) is None
+
+
+def _ls_plus_oe_on_the_matrix(cell: int, seed: int):
+    """``ls+oe`` on a 60 s log of the mismatch matrix's ``cell``; the estimate and truth."""
+    from calib.estimators.api import estimate
+    from calib.sim.mismatch import MATRIX
+
+    case = MATRIX[cell]
+    run = operation_log(case, PRIOR_FILE, seed=seed, duration=60.0).run
+    return estimate([run], PRIOR, "ls+oe"), case.truth(PRIOR)
+
+
+def test_ls_plus_oe_refuses_a_stribeck_curve_whose_fit_disagrees_on_mu_d():
+    """The matrix's stick-slip cell, seed 11 (60 s): least squares drops the stick-slip
+    windows and leaves mu_s and epsilon at the prior; the output error lands in a
+    valley where mu_d_alpha is -1.2 % (least squares: +0.26 %, 1.5 of its std), and
+    there its mu_s is -5.5 / -5.9 % and epsilon +62 %. The cross-check (at the fit's
+    own std, before the prior check) refuses the fill (benchmarks/RESULTS.md, "Output
+    error where least squares refuses")."""
+    both, truth = _ls_plus_oe_on_the_matrix(12, seed=11)
+    oe = both.diagnostics["oe"]
+    assert oe["asked"] == ["mu_s_alpha", "mu_s_beta", "epsilon"] and oe["filled"] == []
+    assert "differs from least squares on mu_d_alpha" in oe["refused"], oe["refused"]
+    for name in ("mu_s_alpha", "mu_s_beta", "epsilon"):
+        assert not both.identified[name]
+        assert both.params[name] == getattr(PRIOR, name)
+        assert "differs from least squares" in both.reasons[name], both.reasons[name]
+        # what was refused was wrong: beyond the issue's tolerance
+        own = oe["params"][name] / getattr(truth, name) - 1
+        assert abs(own) > TOL[name], (name, own)
+
+
+def test_prior_check_puts_the_valley_in_the_std():
+    """The matrix's mu_s/mu_d x0.85 cell, seed 2 (60 s): mu_s/mu_d is 1.02 (alpha) and
+    0.971 (beta), so the Stribeck curve is barely there, and the output error lands
+    far along the mu_s-epsilon valley (epsilon -40 %). Its HAC std and floor said 7 %
+    (z -5.5); the refit from its own result moves epsilon again, and with that shift
+    in the std the error is within 3 std (benchmarks/RESULTS.md, "Output error where
+    least squares refuses")."""
+    both, truth = _ls_plus_oe_on_the_matrix(6, seed=2)
+    oe = both.diagnostics["oe"]
+    assert "epsilon" in oe["filled"]
+    err = both.params["epsilon"] - truth.epsilon
+    assert abs(err / truth.epsilon) > TOL["epsilon"]  # the valley: a wrong value ...
+    assert abs(err) <= 3 * both.std["epsilon"]  # ... that its std covers
+    shift = oe["prior_check"]["shift"]["epsilon"]
+    assert abs(err) > 3 * np.sqrt(both.std["epsilon"] ** 2 - shift**2)  # the check did it

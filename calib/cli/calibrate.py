@@ -12,6 +12,7 @@ from calib import (
     ESTIMATORS,
     EXIT_BAD_INPUT,
     EXIT_VALIDATION_FAILED,
+    JOB_ESTIMATOR,
     CalibrationInputError,
     CalibrationResult,
     LogError,
@@ -105,7 +106,7 @@ def calibrate_command(
     estimator: Annotated[
         str,
         typer.Option(help=ESTIMATOR_HELP),
-    ] = "ls",
+    ] = JOB_ESTIMATOR,
     backlash: Annotated[Path | None, typer.Option(help="backlash test log")] = None,
     static: Annotated[Path | None, typer.Option(help="static deflection test log")] = None,
     report: Annotated[Path | None, typer.Option(help="write a report here")] = None,

@@ -10,6 +10,7 @@ from rich.console import Console
 
 from calib import (
     EXIT_BAD_INPUT,
+    JOB_ESTIMATOR,
     PAPER_ERROR,
     FleetError,
     JobOptions,
@@ -39,7 +40,7 @@ def fleet_command(
     as_json: JsonOpt = False,
     min_change: MinChangeOpt = 3.0,
     tracking_threshold: TrackingOpt = PAPER_ERROR,
-    estimator: EstimatorOpt = "ls",
+    estimator: EstimatorOpt = JOB_ESTIMATOR,
     draws: DrawsOpt = 20,
     seed: SeedOpt = 0,
     quiet: Annotated[bool, typer.Option("--quiet", help="no live count on stderr")] = False,

@@ -10,6 +10,7 @@ import typer
 
 from calib import (
     EXIT_BAD_CONFIG,
+    JOB_ESTIMATOR,
     PAPER_ERROR,
     History,
     HistoryError,
@@ -31,7 +32,7 @@ def recalibrate_command(
     map: Annotated[Path | None, typer.Option("--map", help="mapping file (YAML)")] = None,
     min_change: MinChangeOpt = 3.0,
     tracking_threshold: TrackingOpt = PAPER_ERROR,
-    estimator: EstimatorOpt = "ls",
+    estimator: EstimatorOpt = JOB_ESTIMATOR,
     draws: DrawsOpt = 20,
     report: Annotated[Path | None, typer.Option(help="write a report here")] = None,
     as_json: JsonOpt = False,

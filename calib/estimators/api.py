@@ -12,7 +12,7 @@ from calib.estimators.ekf import TRACKED, DriftEKF
 from calib.estimators.inputs import check_runs
 from calib.estimators.least_squares import STRIBECK as LS_STRIBECK
 from calib.estimators.least_squares import LeastSquaresEstimator
-from calib.estimators.output_error import OutputErrorEstimator
+from calib.estimators.output_error import OutputErrorEstimator, disagreement
 from calib.estimators.parameters import ESTIMATED
 from calib.estimators.parameters import prior_std as default_prior_std
 from calib.estimators.result import Estimate, merge
@@ -21,6 +21,12 @@ from calib.io.run import Run
 from calib.model.params import ParameterFile, PlantParams
 
 ESTIMATORS = ("ls", "ekf", "both", "oe", "ls+oe")
+#: the estimator of the jobs (``calibrate``, ``recalibrate``, ``fleet``): least squares
+#: and a breakaway test. Not ``ls+oe`` yet: the output error's Stribeck curve moves
+#: with the prior it is started from (a rerun from its own result moved ``mu_s`` by
+#: 3.3 std on a nightly-job test log), so the nightly job would update it again from
+#: the same data (docs/estimators.md, "Using the estimators")
+JOB_ESTIMATOR = "ls"
 #: the Stribeck parameters ``ls+oe`` asks the output error for where least squares and
 #: a breakaway test left them at the prior (least squares' own set, in ESTIMATED's order)
 STRIBECK = tuple(n for n in ESTIMATED if n in LS_STRIBECK)
@@ -152,11 +158,13 @@ def _stribeck_from_output_error(out: Estimate, ls: LeastSquaresEstimator,
     it sees the slow motion least squares drops. Only what ``out`` did not identify
     is taken from it, with the output error's own covariance among those parameters,
     uncorrelated with the rest (``merge``); ``mu_d``, ``J`` and ``C`` stay least
-    squares'. Its full result is under ``diagnostics["oe"]``. Measured on the
-    mismatch matrix (benchmarks/RESULTS.md, "Output error where least squares
-    refuses"): in 31 logs where least squares refused them, ``mu_s`` within 3 % in 27,
-    ``epsilon`` within 15 % in 22, |z| <= 3 in 27 of 31: its std is short in about one
-    log in eight.
+    squares'. Its full result is under ``diagnostics["oe"]``. The fill is refused
+    when the output error differs from least squares on ``mu_d`` or ``J`` by more than
+    3 combined std (``output_error.disagreement``): it did not follow the windows.
+    Measured on the mismatch matrix (benchmarks/RESULTS.md, "Output error where least
+    squares refuses", 260 logs): least squares left the curve at the prior in 65; 5
+    fills refused, 4 of them wrong; of the 60 taken, every value within 3 std and 57
+    within the issue's 3 % (``mu_s``) and 15 % (``epsilon``).
     """
     missing = [n for n in STRIBECK if not out.identified[n]]
     if not missing:
@@ -164,11 +172,19 @@ def _stribeck_from_output_error(out: Estimate, ls: LeastSquaresEstimator,
                                         "without it"})  # fmt: skip
     oe = OutputErrorEstimator().fit(runs, prior, reference=ls)
     found = [n for n in missing if oe.identified_[n]]
+    off = disagreement(oe.diagnostics_.get("cross_check", {}))
+    refused = None
+    if off and found:
+        refused = (f"it differs from least squares on {off[0]} by {off[1]:+.1f} combined "
+                   "std, so its windows' plant did not follow this log: not trusted")  # fmt: skip
+        found = []
     out = out.with_diagnostics(oe={**oe.diagnostics_, "params": dict(oe.params_),
                                    "std": dict(oe.std_), "identified": dict(oe.identified_),
-                                   "filled": found})  # fmt: skip
+                                   "asked": missing, "filled": found,
+                                   "refused": refused})  # fmt: skip
     if not found:
-        reasons = {n: f"{out.reasons[n]}; output error: {oe.reasons_.get(n, 'not identified')}"
+        reasons = {n: f"{out.reasons[n]}; output error: "
+                      f"{refused or oe.reasons_.get(n, 'not identified')}"
                    for n in missing}  # fmt: skip
         return dataclasses.replace(out, reasons={**out.reasons, **reasons})
     names = list(oe.cov_names_) if oe.cov_ is not None else []

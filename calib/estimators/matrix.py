@@ -139,7 +139,8 @@ def failures(
 ) -> list[str]:
     """The issue's criteria that ``parameter`` misses in this cell ([] if none).
 
-    Least squares: identified in every seed where required (the seeds of steady
+    Least squares (``ls``, and ``ls+oe``, its Stribeck curve filled by the output
+    error): identified in every seed where required (the seeds of steady
     cells that slide slowly both ways, :data:`MUST_IDENTIFY_STEADY`); if identified,
     ``rms z <= 1.5``, ``|z| <= 3`` in at least 95 % of the seeds and every estimate
     within :data:`TOLERANCE`. EKF (``mu_d`` only): the honesty criteria, ``rms z``
@@ -149,7 +150,8 @@ def failures(
     bad: list[str] = []
     if estimator == "ekf" and s["identified"] < 1.0:
         bad.append(f"identified in {100 * s['identified']:.0f} % of the seeds (all required)")
-    steady = estimator == "ls" and case.steady is True and parameter in MUST_IDENTIFY_STEADY
+    ls_like = estimator in ("ls", "ls+oe")  # least squares, with or without the fill
+    steady = ls_like and case.steady is True and parameter in MUST_IDENTIFY_STEADY
     if steady and not s["identified_both_ways"] >= 1.0:  # NaN: no seed slides both ways
         bad.append(f"identified in {100 * s['identified_both_ways']:.0f} % of the seeds that "
                    "slide slowly both ways (all required)")  # fmt: skip
@@ -159,7 +161,7 @@ def failures(
         bad.append(f"rms z {s['rms_z']:.2f} > {MAX_RMS_Z}")
     if not s["coverage"] >= MIN_COVERAGE:
         bad.append(f"|z| <= 3 in {100 * s['coverage']:.0f} % of the seeds (< 95 %)")
-    tol = TOLERANCE.get(parameter) if estimator == "ls" else None
+    tol = TOLERANCE.get(parameter) if ls_like else None
     if tol is not None and not s["max_abs_error_pct"] <= 100.0 * tol:
         bad.append(f"error up to {s['max_abs_error_pct']:.2f} % (> {100 * tol:g} %)")
     return bad

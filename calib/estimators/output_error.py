@@ -26,6 +26,7 @@ the residuals of one window share the integrated noise. docs/estimators.md,
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -229,8 +230,13 @@ class OutputErrorEstimator(Fitted):
         min_speed: link speed (rad/s) a moving window must have at its start.
         sigma_s: width of the Gaussian differentiator for the start speed, s.
         max_rel_std: relative std above which a parameter is not identified.
+        prior_check: refit once with the estimate as the prior (what the next nightly
+            run on the same logs does: its windows, weights and start follow the
+            prior) and add each shift to the std (``_prior_check``).
         frozen: parameters kept at the prior from the start.
-        max_nfev: cap on the optimizer's evaluations.
+        max_nfev: cap on the optimizer's evaluations (40: the mismatch matrix's fits
+            mostly stop at their tolerance after 18 to 27; at 15 one stick-slip log
+            stopped with epsilon -26 %, which converged to -5 %).
         substeps: plant steps per sample (20: the simulator's 12 kHz at 600 Hz; 10
             halves the time; with 100 windows it moved mu_d by -0.2 to -0.9 % and the
             dampings by +70 to +130 % along their valley on the 10-minute log).
@@ -244,8 +250,9 @@ class OutputErrorEstimator(Fitted):
     min_speed: float = 3e-4
     sigma_s: float = 0.03
     max_rel_std: float = 0.25
+    prior_check: bool = True
     frozen: tuple[str, ...] = ()
-    max_nfev: int = 15
+    max_nfev: int = 40
     substeps: int = 20
     verbose: int = 0
 
@@ -557,9 +564,43 @@ class OutputErrorEstimator(Fitted):
             else:
                 quick = False
             self._fit(runs, prior, _start(reference, prior))
-        if not quick:
-            self.diagnostics_["cross_check"] = cross_check(reference, self)
+            if not quick:
+                # at the fit's own std: does it sit where least squares does (the gate
+                # of ls+oe)? The prior check's widening would hide a wrong valley
+                # (stick-slip seeds 5 and 11 passed the gate with it)
+                self.diagnostics_["cross_check"] = cross_check(reference, self)
+            if self.prior_check and any(self.identified_[n] for n in FITTED):
+                self._prior_check(runs, prior, reference)
         return self
+
+    def _prior_check(self, runs: Sequence[Run], prior: PlantParams, reference: Any) -> None:
+        """Refit with the estimate as the prior; each shift is added to the std.
+
+        The windows, their weights and the start of ``mu_s`` follow the prior, and the
+        cost has long valleys (``mu_s``-``epsilon``, ``mu_d``-dampings) with more than
+        one fixed point of the fit along them: on a drift log of the nightly job's
+        tests the fit from the worn file gave ``mu_s_alpha`` +0.25 %, and from a file
+        holding that result -3.0 % (``epsilon`` +1 % against +21 %). A fit that is not
+        a fixed point of itself is uncertain by the step, so the step is added to its
+        std (``mu_s_alpha``'s went from 1.0 to 2.4 % there). It does not widen a fit
+        that already sits on a fixed point: the rerun's -3.0 % kept its 1.0 %
+        (docs/estimators.md, "Output error, multiple shooting"). One refit, with the
+        estimate's own values as the prior; the refit has no check of its own.
+        """
+        own = {n: self.params_[n] for n in FITTED if self.identified_[n]}
+        again = dataclasses.replace(self, prior_check=False, verbose=0)
+        again.fit(runs, prior.with_values(**own), reference=reference)
+        shift, lost = {}, []
+        for n in own:
+            if not again.identified_[n]:
+                lost.append(n)
+                continue
+            shift[n] = float(again.params_[n] - own[n])
+            self.std_[n] = float(np.hypot(self.std_[n], shift[n]))
+        if self.cov_ is not None:
+            for k, n in enumerate(self.cov_names_):
+                self.cov_[k, k] += shift.get(n, 0.0) ** 2
+        self.diagnostics_["prior_check"] = {"shift": shift, "not_identified_by_refit": lost}
 
     def _fit(self, runs: Sequence[Run], prior: PlantParams, start: PlantParams) -> None:
         self.params_ = {n: float(getattr(prior, n)) for n in ESTIMATED}
@@ -865,6 +906,27 @@ def _as_result(r: Any) -> tuple[Mapping[str, float], Mapping[str, Any], Mapping[
     if isinstance(r, Mapping):
         return r["params"], r["std"], r["identified"]
     return r.params_, r.std_, r.identified_
+
+
+#: the parameters least squares pins down on every log it fits (``mu_d``, the worm
+#: inertias: rms z 0.1 to 1.35 in every cell of the mismatch matrix). An output error
+#: that differs from it on one of them by more than ``AGREE_Z`` combined std has not
+#: followed the windows (a wrong valley, or stick-slip its plant does not follow),
+#: and its Stribeck curve is not trusted either (docs/estimators.md, "Using the
+#: estimators"; benchmarks/RESULTS.md, "Output error where least squares refuses")
+AGREE_ON: tuple[str, ...] = ("mu_d_alpha", "mu_d_beta", "J_alpha", "J_beta")
+AGREE_Z = 3.0
+
+
+def disagreement(cross: Mapping[str, Mapping[str, float]]) -> tuple[str, float] | None:
+    """The ``AGREE_ON`` parameter on which ``cross`` (:func:`cross_check`) differs
+    most, with its z, if beyond ``AGREE_Z``; None: the two agree."""
+    off = {n: float(c["z"]) for n, c in cross.items() if n in AGREE_ON}
+    off = {n: z for n, z in off.items() if abs(z) > AGREE_Z}
+    if not off:
+        return None
+    worst = max(off, key=lambda n: abs(off[n]))
+    return worst, off[worst]
 
 
 def cross_check(reference: Any, oe: Any) -> dict[str, dict[str, float]]:

@@ -25,7 +25,7 @@ import numpy as np
 
 from calib import __version__
 from calib.atomic import atomic_output, next_numbered, numbered_copy
-from calib.estimators.api import estimate
+from calib.estimators.api import JOB_ESTIMATOR, estimate
 from calib.estimators.parameters import prior_std
 from calib.estimators.result import Estimate
 from calib.io._files import log_sha256
@@ -168,7 +168,7 @@ def _stribeck_consistency(current: ParameterFile, values: dict[str, float],
 
 
 def propose(runs: Sequence[Run], paths: Sequence[Path], current: ParameterFile,
-            estimator: str = "ls", measurements: dict[str, Any] | None = None,
+            estimator: str = JOB_ESTIMATOR, measurements: dict[str, Any] | None = None,
             ) -> CalibrationResult:  # fmt: skip
     """Estimate from ``runs`` and build the candidate plant (not validated, not written).
 
@@ -335,7 +335,7 @@ def load_current(params: str | Path, mapping: str | Path | Mapping | None,
 
 def calibrate(logs: Sequence[str | Path], out: str | Path,
               params: str | Path, mapping: str | Path | Mapping | None = None,
-              estimator: str = "ls", backlash_log: str | Path | None = None,
+              estimator: str = JOB_ESTIMATOR, backlash_log: str | Path | None = None,
               static_log: str | Path | None = None, draws: int = 20, seed: int = 0,
               force: bool = False, progress: Progress | None = None,
               now: datetime | None = None, node: str | None = None,

@@ -34,6 +34,7 @@ from typing import Any
 
 import yaml
 
+from calib.estimators.api import JOB_ESTIMATOR
 from calib.exitcodes import EXIT_ATTENTION, EXIT_CRASHED, EXIT_OK
 from calib.history import default_db
 from calib.jobs.recalibrate import recalibrate
@@ -69,7 +70,7 @@ class JobOptions:
 
     min_change: float = 3.0
     tracking_threshold: float = PAPER_ERROR
-    estimator: str = "ls"
+    estimator: str = JOB_ESTIMATOR
     draws: int = 20
     seed: int = 0
     report_dir: Path | None = None

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from calib import __version__
+from calib.estimators.api import JOB_ESTIMATOR
 from calib.estimators.least_squares import LeastSquaresEstimator
 from calib.exitcodes import EXIT_BAD_CONFIG, EXIT_LOCKED, EXIT_OK, EXIT_VALIDATION_FAILED
 from calib.history import History, JobRecord
@@ -124,7 +125,7 @@ def _trajectories(run: Run, sha: str, prior) -> list[dict]:
 
 def recalibrate(logs_dir: str | Path, params: str | Path, db: str | Path,
                 mapping: str | Path | Mapping | None = None, min_change: float = 3.0,
-                tracking_threshold: float = PAPER_ERROR, estimator: str = "ls",
+                tracking_threshold: float = PAPER_ERROR, estimator: str = JOB_ESTIMATOR,
                 draws: int = 20, seed: int = 0, progress: Progress | None = None,
                 now: Callable[[], datetime] | None = None,
                 node: str | None = None) -> RecalibrationResult:  # fmt: skip
