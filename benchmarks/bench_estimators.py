@@ -560,7 +560,8 @@ def mismatch_matrix(seeds: int, processes: int, estimators: tuple[str, ...]) -> 
         "controller and prior on `datasets/params/paper-table1.yaml`, the truth the cell's "
         "(`Mismatch.truth`: the worn joint, then the cell's change). Estimated with "
         f"`calib.estimators.api.estimate(runs, prior, name)` for {', '.join(estimators)} "
-        f"(`ls` as `calibrate` runs it). {wall:.0f} s wall with {processes} processes "
+        "(`calibrate` runs `calib.estimators.api.JOB_ESTIMATOR`, `ls`). "
+        f"{wall:.0f} s wall with {processes} processes "
         f"(1-minute load average {load0:.2f} before, {os.getloadavg()[0]:.2f} after, "
         "on 2 shared cores).",
         "",
@@ -586,7 +587,8 @@ def mismatch_matrix(seeds: int, processes: int, estimators: tuple[str, ...]) -> 
         "",
         *rows,
     ])  # fmt: skip
-    write_section("Mismatch matrix" + ("" if "ls" in estimators else " (EKF)"), body)
+    suffix = "" if "ls" in estimators else " (ls+oe)" if "ls+oe" in estimators else " (EKF)"
+    write_section("Mismatch matrix" + suffix, body)
 
 
 def main() -> None:
