@@ -336,10 +336,10 @@ class LeastSquaresEstimator(Fitted):
         return _Prepared(cat, float(np.median(su)), float(np.median(sm)), float(np.max(sv)),
                          float(np.max(sa)), np.concatenate(idx), np.concatenate(ts))  # fmt: skip
 
-    def ripple_width(self, run: Run, resolution: float) -> float:
+    def ripple_width(self, run: Run, pattern: float) -> float:
         """Width (s) of the filter that resolves the speed's ripple; 0: none does.
 
-        ``resolution``: the channel's ``derivatives.pattern_count`` (rad).
+        ``pattern``: the channel's count q, ``derivatives.pattern_count`` (rad).
 
         A channel counting every ``T`` s carries a ripple at 1/T that a Gaussian of
         width s attenuates by ``exp(-(2 pi s / T)^2 / 2)``: at ``s = 3 q / (2 pi v)``
@@ -350,7 +350,7 @@ class LeastSquaresEstimator(Fitted):
         """
         if self.ripple_sigma_s is not None:
             return self.ripple_sigma_s
-        width = max(run.period, RESOLVE * resolution / (2.0 * np.pi * self.min_speed))
+        width = max(run.period, RESOLVE * pattern / (2.0 * np.pi * self.min_speed))
         return width if width <= 0.5 * self._ripple_cap else 0.0
 
     @property

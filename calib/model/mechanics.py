@@ -44,8 +44,9 @@ def mu_stribeck_c(v: ArrayLike, mu_s: float, mu_d: float, epsilon: float, cos_g:
 
 def stribeck_decay(v: ArrayLike, epsilon: float, gamma: float) -> NDArray[np.float64]:
     """``exp(-|v| / (epsilon cos gamma))``: the share of ``mu_s - mu_d`` left at worm
-    speed v (m/s), the same for both worms; ``mu = mu_d + (mu_s - mu_d) * decay``."""
-    return np.exp(-np.abs(np.asarray(v, dtype=float)) / (epsilon * np.cos(gamma)))
+    speed v (m/s), the same for both worms; ``mu = mu_d + (mu_s - mu_d) * decay``
+    (``mu_stribeck`` of a unit excess over zero: the exponential is written once)."""
+    return mu_stribeck_c(np.asarray(v, dtype=float), 1.0, 0.0, epsilon, np.cos(gamma))
 
 
 def delta(mu: ArrayLike, s: ArrayLike, gamma: float, sigma: ArrayLike):
