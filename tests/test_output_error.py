@@ -63,12 +63,14 @@ def test_steady_sliding_errors_within_3_std(steady):
         if ok:
             err = oe.params_[name] - getattr(truth, name)
             assert abs(err) <= 3 * oe.std_[name], (name, err, oe.std_[name])
-    # the fit drifts along the mu_d-damping valley (J_alpha +2.0 %); the refit from
-    # its own result moves J_alpha by -0.9 %, and without that shift in the std the
-    # error would be 4.2 std (the matrix's steady log was 3.06 std off before the check)
+    # the fit is a fixed point of itself: refitted with its own result as the prior,
+    # nothing moves by half its std (measured: at most 0.26 std, J_alpha). Before the
+    # start speeds were fitted first (SPEED_NFEV) J_alpha moved by 2.4 std here: the
+    # estimate depended on the file it started from
     shift = oe.diagnostics_["prior_check"]["shift"]
-    err = oe.params_["J_alpha"] - truth.J_alpha
-    assert abs(err) > 3 * np.sqrt(oe.std_["J_alpha"] ** 2 - shift["J_alpha"] ** 2)
+    assert set(shift) == {n for n, ok in oe.identified_.items() if ok}
+    for name, step in shift.items():
+        assert abs(step) <= 0.5 * np.sqrt(oe.std_[name] ** 2 - step**2), (name, step)
     # J_theta and C_theta are never fitted (~1 % of the reflected worm terms)
     assert not oe.identified_["J_theta"] and not oe.identified_["C_theta"]
     assert oe.cov_ is not None and oe.cov_.shape == (len(oe.cov_names_),) * 2
@@ -114,28 +116,6 @@ def test_stribeck_curve_not_identified_without_slow_motion(steady_log):
     assert oe.diagnostics_["windows_at_rest"] == 0 and oe.diagnostics_["windows_slow"] == 0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "the matrix's stick-slip cell (the 20 000-count link encoder in the position loop) "
-        "passes the residual-variance check (0.3-0.7): OE identifies everything there. Its "
-        "mu_s/epsilon there meet the criteria in the 17 of 20 seeds ls+oe takes them from "
-        "(3 refused: OE's mu_d disagrees with least squares), but its own mu_d is beyond 3 "
-        "std in 5 of 40 (benchmarks/RESULTS.md, 'Output error where least squares "
-        "refuses'), so a refusal of mu_d is still what this test asks"
-    ),
-)
-def test_stick_slip_is_refused_rather_than_fitted():
-    # under link-encoder feedback slow motion stick-slips and the follower's flank
-    # lifts on ~40 % of the samples; the windows' plant does not follow it (residual
-    # variance ~150 at the fit), so nothing may be reported as identified
-    res = operation_log(STICK_SLIP, PRIOR_FILE, seed=1, duration=12.0)
-    oe = OutputErrorEstimator(max_windows=20, max_nfev=8).fit([res.run], PRIOR)
-    assert not any(oe.identified_.values())
-    assert "does not follow" in oe.reasons_["mu_d_alpha"]
-    assert oe.cov_ is None
-
-
 def test_cli_estimate_oe_json(tmp_path):
     res = operation_log(STEADY, PRIOR_FILE, seed=2, duration=8.0)
     log = tmp_path / "use.csv"
@@ -176,6 +156,14 @@ def test_ls_plus_oe_takes_the_stribeck_curve_from_stick_slip_windows():
     for name in ("mu_d_alpha", "mu_d_beta", "J_alpha", "J_beta"):
         assert both.params[name] == ls.params[name] and both.std[name] == ls.std[name]
     assert both.frozen_std.keys().isdisjoint({"mu_s_alpha", "mu_s_beta", "epsilon"})
+    # the output error follows the stick-slip windows: its own mu_d and J, which ls+oe
+    # does not take, are within 3 std too (measured: mu_d +0.41 / +0.24 %, z 1.5 / 2.3;
+    # on the matrix's stick-slip cell beyond 3 std in 1 of 40, benchmarks/RESULTS.md)
+    oe = both.diagnostics["oe"]
+    for name in ("mu_d_alpha", "mu_d_beta", "J_alpha", "J_beta"):
+        assert oe["identified"][name], name
+        err = oe["params"][name] - getattr(truth, name)
+        assert abs(err) <= 3 * oe["std"][name], (name, err, oe["std"][name])
 
 
 def test_calibrate_with_ls_plus_oe_writes_the_stribeck_curve_of_a_stick_slip_log(tmp_path):
@@ -217,38 +205,44 @@ def _ls_plus_oe_on_the_matrix(cell: int, seed: int):
     return estimate([run], PRIOR, "ls+oe"), case.truth(PRIOR)
 
 
-def test_ls_plus_oe_refuses_a_stribeck_curve_whose_fit_disagrees_on_mu_d():
-    """The matrix's stick-slip cell, seed 11 (60 s): least squares drops the stick-slip
-    windows and leaves mu_s and epsilon at the prior; the output error lands in a
-    valley where mu_d_alpha is -1.2 % (least squares: +0.26 %, 1.5 of its std), and
-    there its mu_s is -5.5 / -5.9 % and epsilon +62 %. The cross-check (at the fit's
-    own std, before the prior check) refuses the fill (benchmarks/RESULTS.md, "Output
-    error where least squares refuses")."""
-    both, truth = _ls_plus_oe_on_the_matrix(12, seed=11)
+def test_ls_plus_oe_refuses_a_stribeck_curve_whose_fit_disagrees_on_j():
+    """The matrix's mu_s/mu_d x1.15 cell, seed 13 (60 s): it slides slowly one way only
+    and stick-slips in up to 26 % of the windows, so least squares leaves mu_s and
+    epsilon at the prior; the output error's
+    J_alpha differs from least squares' by 8.1 combined std, and there its mu_s is
+    -8.5 / -12.4 %. The cross-check (at the fit's own std, before the prior check)
+    refuses the fill (benchmarks/RESULTS.md, "Output error where least squares
+    refuses")."""
+    both, truth = _ls_plus_oe_on_the_matrix(7, seed=13)
     oe = both.diagnostics["oe"]
     assert oe["asked"] == ["mu_s_alpha", "mu_s_beta", "epsilon"] and oe["filled"] == []
-    assert "differs from least squares on mu_d_alpha" in oe["refused"], oe["refused"]
+    assert "differs from least squares on J_alpha" in oe["refused"], oe["refused"]
     for name in ("mu_s_alpha", "mu_s_beta", "epsilon"):
         assert not both.identified[name]
         assert both.params[name] == getattr(PRIOR, name)
         assert "differs from least squares" in both.reasons[name], both.reasons[name]
-        # what was refused was wrong: beyond the issue's tolerance
+    # what was refused was wrong: beyond the issue's tolerance
+    for name in ("mu_s_alpha", "mu_s_beta"):
         own = oe["params"][name] / getattr(truth, name) - 1
         assert abs(own) > TOL[name], (name, own)
 
 
-def test_prior_check_puts_the_valley_in_the_std():
+def test_prior_check_refuses_a_stribeck_curve_that_moves_with_its_start():
     """The matrix's mu_s/mu_d x0.85 cell, seed 2 (60 s): mu_s/mu_d is 1.02 (alpha) and
-    0.971 (beta), so the Stribeck curve is barely there, and the output error lands
-    far along the mu_s-epsilon valley (epsilon -40 %). Its HAC std and floor said 7 %
-    (z -5.5); the refit from its own result moves epsilon again, and with that shift
-    in the std the error is within 3 std (benchmarks/RESULTS.md, "Output error where
-    least squares refuses")."""
+    0.971 (beta), so the Stribeck curve is barely there, and the output error's
+    epsilon is wherever it starts along the mu_s-epsilon valley (-53 % from the prior,
+    z -1.0 with the shift in its std). Refitted from its own result, epsilon moves by
+    more than its value, so with that shift in the std it is beyond ``max_rel_std``,
+    and the curve is not identified: least squares' prior stays (benchmarks/RESULTS.md,
+    "Output error where least squares refuses")."""
     both, truth = _ls_plus_oe_on_the_matrix(6, seed=2)
     oe = both.diagnostics["oe"]
-    assert "epsilon" in oe["filled"]
-    err = both.params["epsilon"] - truth.epsilon
-    assert abs(err / truth.epsilon) > TOL["epsilon"]  # the valley: a wrong value ...
-    assert abs(err) <= 3 * both.std["epsilon"]  # ... that its std covers
-    shift = oe["prior_check"]["shift"]["epsilon"]
-    assert abs(err) > 3 * np.sqrt(both.std["epsilon"] ** 2 - shift**2)  # the check did it
+    assert oe["asked"] == ["mu_s_alpha", "mu_s_beta", "epsilon"] and oe["filled"] == []
+    check = oe["prior_check"]
+    assert {"mu_s_alpha", "mu_s_beta", "epsilon"} <= set(check["not_identified_by_the_check"])
+    # the refit's step alone is beyond the issue's 15 %: the log does not hold epsilon
+    assert abs(check["shift"]["epsilon"]) > TOL["epsilon"] * truth.epsilon
+    for name in ("mu_s_alpha", "mu_s_beta", "epsilon"):
+        assert not both.identified[name] and both.params[name] == getattr(PRIOR, name)
+        assert "output error:" in both.reasons[name], both.reasons[name]
+    assert "with the prior check" in both.reasons["epsilon"], both.reasons["epsilon"]

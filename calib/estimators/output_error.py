@@ -197,6 +197,15 @@ MAX_RESIDUAL_VAR = 4.0
 #: evaluations of the first, short fit after which outlying windows are dropped
 REJECT_NFEV = 6
 
+#: evaluations of a fit of the moving windows' start speeds alone, at the start plant,
+#: before the plant's parameters move. The differentiator's speeds put the start's
+#: cost at ~1e5 (a slow window's speed can be 4x off); from there the first short fit
+#: could find no step in its 6 evaluations, and its dropped windows were the ones
+#: with bad start speeds: on a drift log the fit then failed (crossing residual
+#: variance 11.6) from a start 0.02 % away from one that converged. The speeds alone
+#: bring the cost to ~480 in 10 (docs/estimators.md, "Output error, multiple shooting")
+SPEED_NFEV = 10
+
 #: link speed (rad/s) below which friction is on the Stribeck curve (docs/model.md)
 STRIBECK_SPEED = SLOW_SPEED
 
@@ -576,14 +585,16 @@ class OutputErrorEstimator(Fitted):
     def _prior_check(self, runs: Sequence[Run], prior: PlantParams, reference: Any) -> None:
         """Refit with the estimate as the prior; each shift is added to the std.
 
-        The windows, their weights and the start of ``mu_s`` follow the prior, and the
-        cost has long valleys (``mu_s``-``epsilon``, ``mu_d``-dampings) with more than
-        one fixed point of the fit along them: on a drift log of the nightly job's
-        tests the fit from the worn file gave ``mu_s_alpha`` +0.25 %, and from a file
-        holding that result -3.0 % (``epsilon`` +1 % against +21 %). A fit that is not
-        a fixed point of itself is uncertain by the step, so the step is added to its
-        std (``mu_s_alpha``'s went from 1.0 to 2.4 % there). It does not widen a fit
-        that already sits on a fixed point: the rerun's -3.0 % kept its 1.0 %
+        The windows' noise weights (the reflected inertia depends on the friction),
+        the scaling of the parameters and the start of ``mu_s`` follow the prior, and
+        the cost has long valleys (``mu_s``-``epsilon``, ``mu_d``-dampings). A fit
+        that is not a fixed point of itself is uncertain by the step, so the step is
+        added to its std, and a parameter whose std that takes beyond
+        ``max_rel_std`` is not identified (the Stribeck curve goes whole, as in the
+        fit). What the next nightly run on the same logs does is this refit: a fit
+        that passes the check is what a rerun from the job's own file gives again.
+        On the matrix's ``mu_s/mu_d`` x0.85 seed 2, where the Stribeck curve is 2 %
+        high, ``epsilon`` moved by more than its value, and the curve is refused
         (docs/estimators.md, "Output error, multiple shooting"). One refit, with the
         estimate's own values as the prior; the refit has no check of its own.
         """
@@ -600,7 +611,34 @@ class OutputErrorEstimator(Fitted):
         if self.cov_ is not None:
             for k, n in enumerate(self.cov_names_):
                 self.cov_[k, k] += shift.get(n, 0.0) ** 2
-        self.diagnostics_["prior_check"] = {"shift": shift, "not_identified_by_refit": lost}
+        # the fit's rule on the widened std: beyond max_rel_std, not identified, and the
+        # Stribeck curve goes whole (mu_s was fitted with that epsilon, not the prior's)
+        wide = {n: self.std_[n] / abs(self.params_[n]) for n in shift}
+        wide = {n: rel for n, rel in wide.items() if not rel <= self.max_rel_std}
+        for n, rel in wide.items():
+            step = shift[n] / abs(self.params_[n])
+            self.reasons_[n] = (f"relative std {rel:.2g} > {self.max_rel_std:g} with the prior "
+                                f"check (refitted from its own result it moved {step:+.1%}): "
+                                "not pinned down")  # fmt: skip
+        if any(n in STRIBECK for n in wide):
+            first = next(n for n in sorted(wide) if n in STRIBECK)
+            for n in sorted(STRIBECK - set(wide)):
+                if self.identified_.get(n):
+                    wide[n] = np.nan
+                    self.reasons_[n] = (f"left at the prior with {first} (the windows do not "
+                                        "resolve the Stribeck region)")  # fmt: skip
+        for n in wide:
+            self.params_[n], self.std_[n] = float(getattr(prior, n)), float("nan")
+            self.identified_[n] = False
+        if wide and self.cov_ is not None:
+            keep = [k for k, n in enumerate(self.cov_names_) if n not in wide]
+            self.cov_ = self.cov_[np.ix_(keep, keep)] if keep else None
+            self.cov_names_ = [self.cov_names_[k] for k in keep] if keep else []
+        self.diagnostics_["prior_check"] = {
+            "shift": shift,
+            "not_identified_by_refit": lost,
+            "not_identified_by_the_check": sorted(wide),
+        }
 
     def _fit(self, runs: Sequence[Run], prior: PlantParams, start: PlantParams) -> None:
         self.params_ = {n: float(getattr(prior, n)) for n in ESTIMATED}
@@ -628,6 +666,12 @@ class OutputErrorEstimator(Fitted):
         rejected = 0
         speeds: dict[int, float] = {}
         win = self._pick_flanks(win, prior, estimate, speeds)
+        # the start speeds first (``SPEED_NFEV``), then the windows' flanks at them
+        if SPEED_NFEV and win.moving.any():
+            sol, _, _, mov = self._solve(win, prior, estimate, [], {}, speeds, SPEED_NFEV,
+                                         need_cov=False)  # fmt: skip
+            speeds.update(zip(win.k0[mov].tolist(), sol.x.tolist(), strict=True))
+            win = self._pick_flanks(win, prior, estimate, speeds)
         for _round in range(len(FITTED) + 1):
             free = [n for n in FITTED if n not in frozen]
             if not free:
