@@ -167,6 +167,26 @@ def test_cli_keeps_what_the_data_did_not_identify(cli_run, table1):
         assert new[key] == table1[key]
 
 
+def test_ls_leaves_mu_s_and_it_moves_with_mu_d_at_the_files_ratio(tmp_path, table1):
+    # the jobs' ls+oe identifies mu_s on this log (the output error), so the ratio rule
+    # is exercised with ls, which leaves the Stribeck curve at the prior here; it is
+    # what the file gets wherever the output error's fill is refused too
+    out = tmp_path / "new.yaml"
+    args = ["calibrate", str(EXCITE), "--out", str(out), "--json", "--draws", str(DRAWS),
+            "--seed", "0", "--estimator", "ls"]  # fmt: skip
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    cal = load_params(out, node=None).calibration
+    new = load_params(out, node=None).plant.as_dict()
+    for worm in ("alpha", "beta"):
+        key = f"mu_s_{worm}"
+        assert key not in cal["std"] and f"mu_d_{worm}" in cal["std"]
+        # Table 1: 1.2 on alpha, 1.14 on beta; never below mu_d; exact up to rounding
+        ratio = max(table1[key] / table1[f"mu_d_{worm}"], 1.0)
+        assert new[key] == pytest.approx(new[f"mu_d_{worm}"] * ratio, rel=1e-12)
+        assert key in cal["updated"] and "ratio" in cal["not_identified"][key]
+
+
 def test_cli_calibration_section(cli_run, table1):
     out = cli_run["out"]
     doc = load_params(out, node=None)

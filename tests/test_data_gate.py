@@ -298,7 +298,10 @@ def test_calibrate_does_not_write_a_file_that_fails_the_gate(tmp_path, table1):
     from calib.jobs.calibrate import propose, validate_proposal, write_proposal
 
     run = read_run(WORN_LOG)
-    r = propose([run], [WORN_LOG], table1)
+    # least squares alone: mu_s moves with its mu_d at Table 1's ratio (1.2, 1.14). With
+    # the jobs' ls+oe the output error pins mu_s, the 10 % below leaves mu_s/mu_d at
+    # 1.02 for beta, and a closed-loop draw loses flank contact: refused without the gate
+    r = propose([run], [WORN_LOG], table1, estimator="ls")
     # the estimate is replaced by a file 10 % off in mu_d: the gate must stop it
     r = dataclasses.replace(r, candidate=dataclasses.replace(
         r.candidate, plant=_mu_d(r.candidate.plant, 1.1)))  # fmt: skip

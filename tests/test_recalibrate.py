@@ -171,21 +171,19 @@ def test_five_days_of_drift_update_the_file_only_past_the_threshold(five_days):
           f"{100 * err_s:+.2f} %")  # fmt: skip
     assert abs(err_d) < 0.05  # the issue's acceptance bound
 
-    # mu_s is not identified from these closed-loop logs, and the job says why
-    for day in s.days:
-        assert day.mu_s["identified"] == 0
-        if day.result.calibration is not None:
-            assert "scaled with the new mu_d" in day.result.calibration.reasons["mu_s_alpha"]
-    # it moves with mu_d at the file's mu_s/mu_d ratio (calibrate._stribeck_consistency):
-    # the Stribeck shape is kept, so it never falls below mu_d nor erodes to it
+    # mu_s: least squares leaves it at the prior on these closed-loop logs, and the
+    # output error fills it (the jobs' ls+oe): each day's estimate within the issue's
+    # 3 % of that day's truth, and within 3 std of it
     for d, day in enumerate(s.days):
-        before, after = day.file_before, day.file_after
-        assert after.mu_s_alpha >= after.mu_d_alpha, d
-        ratio = before.mu_s_alpha / before.mu_d_alpha
-        # mu_d * (mu_s/mu_d) in floating point: equal up to a few ulp
-        assert after.mu_s_alpha == pytest.approx(after.mu_d_alpha * ratio, rel=1e-12), d
-    # the truth scales mu_s and mu_d together, so the kept ratio lands within the issue's 5 %
-    assert abs(err_s) < 0.05
+        assert day.mu_s["identified"] == 1, d
+        err = day.mu_s["value"] - day.truth.mu_s_alpha
+        assert abs(err / day.truth.mu_s_alpha) < 0.03, (d, err)
+        assert abs(err) <= 3 * day.mu_s["std"], (d, err, day.mu_s["std"])
+        if day.result.calibration is not None:
+            assert day.result.calibration.estimates.identified["mu_s_alpha"], d
+        # the Stribeck shape stays: never below mu_d
+        assert day.file_after.mu_s_alpha >= day.file_after.mu_d_alpha, d
+    assert abs(err_s) < 0.03
 
     # every update left a numbered copy and both texts in the DB
     updates = [day.result for day in s.days if day.result.decision == "updated"]

@@ -22,11 +22,12 @@ from calib.model.params import ParameterFile, PlantParams
 
 ESTIMATORS = ("ls", "ekf", "both", "oe", "ls+oe")
 #: the estimator of the jobs (``calibrate``, ``recalibrate``, ``fleet``): least squares
-#: and a breakaway test. Not ``ls+oe`` yet: the output error's Stribeck curve moves
-#: with the prior it is started from (a rerun from its own result moved ``mu_s`` by
-#: 3.3 std on a nightly-job test log), so the nightly job would update it again from
-#: the same data (docs/estimators.md, "Using the estimators")
-JOB_ESTIMATOR = "ls"
+#: and a breakaway test, and the output error for the Stribeck curve where they leave
+#: it at the prior (``_stribeck_from_output_error``). A rerun from the job's own file
+#: leaves the file as it is: the output error's fill no longer moves with the prior
+#: it starts from (``output_error.SPEED_NFEV``; docs/estimators.md, "Using the
+#: estimators")
+JOB_ESTIMATOR = "ls+oe"
 #: the Stribeck parameters ``ls+oe`` asks the output error for where least squares and
 #: a breakaway test left them at the prior (least squares' own set, in ESTIMATED's order)
 STRIBECK = tuple(n for n in ESTIMATED if n in LS_STRIBECK)
