@@ -36,6 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np
 from _results import write_section
 
+from calib.estimators.api import JOB_ESTIMATOR
 from calib.io import write_run
 from calib.jobs.calibrate import CalibrationResult, calibrate
 from calib.model.params import PlantParams, load_params
@@ -203,7 +204,9 @@ def main() -> None:
 `python benchmarks/bench_calibrate.py`: `calib.jobs.calibrate.calibrate` end to end on a
 10-minute 600 Hz log of the worn joint (excitation profile seed {PROFILE_SEED}, sensor noise seed
 {NOISE_SEED}, worn-truth plant, Table 1 controller; simulated in {t_sim:.1f} s, not counted),
-from the Table 1 file: reading, least squares, validation with {args.draws} plant draws on
+from the Table 1 file: reading, estimating (the jobs' `{JOB_ESTIMATOR}`: least squares, and the
+output error where least squares leaves the Stribeck curve at the prior), validation
+with {args.draws} plant draws on
 eq (21) and the first 60 s of the log replayed, new and old file, plus a quarter as many
 draws around the old file ({4 * (args.draws + max(1, args.draws // 4))} closed-loop
 simulations), data gate, atomic write. Numba kernel warmed up before. Split (s) of the

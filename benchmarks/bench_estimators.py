@@ -62,7 +62,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _results import write_section
 
-from calib.estimators.api import estimate
+from calib.estimators.api import JOB_ESTIMATOR, estimate
 from calib.estimators.derivatives import kernels
 from calib.estimators.ekf import DriftEKF
 from calib.estimators.equation import Samples, contact_ok, terms
@@ -560,7 +560,7 @@ def mismatch_matrix(seeds: int, processes: int, estimators: tuple[str, ...]) -> 
         "controller and prior on `datasets/params/paper-table1.yaml`, the truth the cell's "
         "(`Mismatch.truth`: the worn joint, then the cell's change). Estimated with "
         f"`calib.estimators.api.estimate(runs, prior, name)` for {', '.join(estimators)} "
-        "(`calibrate` runs `calib.estimators.api.JOB_ESTIMATOR`, `ls`). "
+        f"(`calibrate` runs `calib.estimators.api.JOB_ESTIMATOR`, `{JOB_ESTIMATOR}`). "
         f"{wall:.0f} s wall with {processes} processes "
         f"(1-minute load average {load0:.2f} before, {os.getloadavg()[0]:.2f} after, "
         "on 2 shared cores).",

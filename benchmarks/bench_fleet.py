@@ -1,12 +1,13 @@
 """``calib fleet`` on a local Dask cluster of 1 and of 2 workers (issue 18, deliverable 5).
 
     python benchmarks/bench_fleet.py [--joints 40] [--duration 600] [--draws 20] [--workers 1,2]
-                                     [--fleet DIR]
+                                     [--fleet DIR] [--estimator ls+oe]
 
 Writes a simulated fleet (``calib.sim.fleet.write_fleet``: joint k's alpha friction
 drifted by 30 % * k / n from the worn joint, one ``--duration`` s closed-loop log each,
 the worn file as the current one), then runs ``calib.jobs.fleet.run_fleet`` on a fresh
-copy of it for each worker count. Reports the wall time, the ratio, and the per-joint
+copy of it for each worker count, with ``--estimator`` (default: the jobs',
+``JOB_ESTIMATOR``). Reports the wall time, the ratio, and the per-joint
 time split (reading, estimating, validating) from the jobs' progress steps, with the
 1-minute load average before and after (the machine is shared). Results go to
 benchmarks/RESULTS.md, section "Fleet". Every random number is seeded.
@@ -27,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np
 from _results import write_section
 
+from calib.estimators.api import ESTIMATORS, JOB_ESTIMATOR
 from calib.jobs.fleet import JobOptions, load_manifest, run_fleet
 from calib.sim.fleet import write_fleet
 
@@ -37,6 +39,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=600.0)
     ap.add_argument("--draws", type=int, default=20)
     ap.add_argument("--workers", default="1,2")
+    ap.add_argument("--estimator", default=JOB_ESTIMATOR, choices=ESTIMATORS)
     ap.add_argument("--no-write", action="store_true", help="print only")
     ap.add_argument("--fleet", type=Path, default=None,
                     help="a fleet folder written before (its fleet.yaml, untouched: each "
@@ -55,8 +58,8 @@ def main() -> None:
             root = Path(tmp) / f"w{n}"
             shutil.copytree(template.parent, root)
             load0 = os.getloadavg()[0]
-            r = run_fleet(load_manifest(root / template.name), JobOptions(draws=a.draws),
-                          workers=n)  # fmt: skip
+            options = JobOptions(draws=a.draws, estimator=a.estimator)
+            r = run_fleet(load_manifest(root / template.name), options, workers=n)
             load1 = os.getloadavg()[0]
             decisions: dict[str, int] = {}
             for j in r.joints:
@@ -71,7 +74,8 @@ def main() -> None:
     base = rows[0][1]
     lines = [
         f"`python benchmarks/bench_fleet.py --joints {a.joints} --duration {a.duration:g} "
-        f"--draws {a.draws} --workers {a.workers}`: {a.joints} simulated joints "
+        f"--draws {a.draws} --workers {a.workers} --estimator {a.estimator}`: {a.joints} "
+        "simulated joints "
         f"(`calib.sim.fleet.write_fleet`), one {a.duration:g} s log each at 600 Hz, "
         f"recalibrated from the worn file by `run_fleet` on a LocalCluster of single-threaded "
         f"worker processes (each job's validation simulates on its worker's one thread). "
