@@ -591,8 +591,8 @@ class OutputErrorEstimator(Fitted):
         that is not a fixed point of itself is uncertain by the step, so the step is
         added to its std, and a parameter whose std that takes beyond
         ``max_rel_std`` is not identified (the Stribeck curve goes whole, as in the
-        fit). What the next nightly run on the same logs does is this refit: a fit
-        that passes the check is what a rerun from the job's own file gives again.
+        fit). The refit is close to what the next nightly run on the same logs does
+        (its prior holds this fill; its ``mu_d``, ``J`` and ``C`` are least squares').
         On the matrix's ``mu_s/mu_d`` x0.85 seed 2, where the Stribeck curve is 2 %
         high, ``epsilon`` moved by more than its value, and the curve is refused
         (docs/estimators.md, "Output error, multiple shooting"). One refit, with the
