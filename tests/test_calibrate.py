@@ -176,8 +176,8 @@ def test_ls_leaves_mu_s_and_it_moves_with_mu_d_at_the_files_ratio(tmp_path, tabl
             "--seed", "0", "--estimator", "ls"]  # fmt: skip
     res = runner.invoke(app, args)
     assert res.exit_code == 0, res.output
-    cal = load_params(out, node=None).calibration
-    new = load_params(out, node=None).plant.as_dict()
+    doc = load_params(out, node=None)
+    cal, new = doc.calibration, doc.plant.as_dict()
     for worm in ("alpha", "beta"):
         key = f"mu_s_{worm}"
         assert key not in cal["std"] and f"mu_d_{worm}" in cal["std"]

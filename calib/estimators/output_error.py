@@ -620,24 +620,23 @@ class OutputErrorEstimator(Fitted):
             self.reasons_[n] = (f"relative std {rel:.2g} > {self.max_rel_std:g} with the prior "
                                 f"check (refitted from its own result it moved {step:+.1%}): "
                                 "not pinned down")  # fmt: skip
-        if any(n in STRIBECK for n in wide):
-            first = next(n for n in sorted(wide) if n in STRIBECK)
-            for n in sorted(STRIBECK - set(wide)):
-                if self.identified_.get(n):
-                    wide[n] = np.nan
-                    self.reasons_[n] = (f"left at the prior with {first} (the windows do not "
-                                        "resolve the Stribeck region)")  # fmt: skip
-        for n in wide:
+        drop = set(wide)
+        first = min((n for n in wide if n in STRIBECK), default=None)
+        for n in sorted(STRIBECK - drop) if first else []:
+            if self.identified_.get(n):
+                drop.add(n)
+                self.reasons_[n] = _left_with(first)
+        for n in drop:
             self.params_[n], self.std_[n] = float(getattr(prior, n)), float("nan")
             self.identified_[n] = False
-        if wide and self.cov_ is not None:
-            keep = [k for k, n in enumerate(self.cov_names_) if n not in wide]
+        if drop and self.cov_ is not None:
+            keep = [k for k, n in enumerate(self.cov_names_) if n not in drop]
             self.cov_ = self.cov_[np.ix_(keep, keep)] if keep else None
             self.cov_names_ = [self.cov_names_[k] for k in keep] if keep else []
         self.diagnostics_["prior_check"] = {
             "shift": shift,
             "not_identified_by_refit": lost,
-            "not_identified_by_the_check": sorted(wide),
+            "not_identified_by_the_check": sorted(drop),
         }
 
     def _fit(self, runs: Sequence[Run], prior: PlantParams, start: PlantParams) -> None:
@@ -722,9 +721,7 @@ class OutputErrorEstimator(Fitted):
             # without slow motion: 0.12x the truth at a 10 % std)
             for other in sorted(STRIBECK - {n} - frozen) if n in STRIBECK else []:
                 frozen.add(other)
-                self.reasons_[other] = (
-                    f"left at the prior with {n} (the windows do not resolve the Stribeck region)"
-                )
+                self.reasons_[other] = _left_with(n)
                 estimate = estimate.with_values(**{other: getattr(prior, other)})
                 x_prev.pop(other, None)
             free = []
@@ -926,6 +923,11 @@ class OutputErrorEstimator(Fitted):
                 "cost": float(sol.cost),
             },
         }
+
+
+def _left_with(name: str) -> str:
+    """Why a Stribeck parameter is left at the prior when ``name`` is (both rules)."""
+    return f"left at the prior with {name} (the windows do not resolve the Stribeck region)"
 
 
 def _start(reference: Any, prior: PlantParams) -> PlantParams:
