@@ -70,7 +70,9 @@ def main() -> None:
         "with its defaults, started from and cross-checked against least squares. "
         f"Target: the output-error fit in {TARGET_S:g} s or less. The machine (2 cores) is "
         "shared: CPU s is the fit's process time (both threads), the 1-minute load average "
-        "is taken at the fit's start and end.",
+        "is taken at the fit's start and end. The dampings need a relative std of 5 % "
+        "(`parameters.MAX_REL_STD`) and the output error's carry a 15 % floor, so they "
+        "are left at the prior (their error the prior's).",
         "",
         "| seed | least squares (s) | output error (s) | its CPU s | load | windows (rest / slow) "
         "| nfev | residual var |",
@@ -89,9 +91,10 @@ def main() -> None:
         "| --- | --- | --- | --- | --- | --- |",
     ]
     for seed, n, ok, err, sd, z in rows:
-        lines.append(
-            f"| {seed} | `{n}` | {'yes' if ok else 'no'} | {err:+.2f} | {sd:.2f} | {z:+.2f} |"
-        )
+        if ok:
+            lines.append(f"| {seed} | `{n}` | yes | {err:+.2f} | {sd:.2f} | {z:+.2f} |")
+        else:  # left at the prior: its error is the prior's
+            lines.append(f"| {seed} | `{n}` | no (prior) | {err:+.2f} | | |")
     worst = max(t[2] for t in times)
     zs = np.array([z for *_, z in rows if np.isfinite(z)])
     verdict = "meets" if worst <= TARGET_S else "misses"

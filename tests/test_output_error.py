@@ -68,13 +68,30 @@ def test_steady_sliding_errors_within_3_std(steady):
     # start speeds were fitted first (SPEED_NFEV) J_alpha moved by 2.4 std here: the
     # estimate depended on the file it started from
     shift = oe.diagnostics_["prior_check"]["shift"]
-    assert set(shift) == {n for n, ok in oe.identified_.items() if ok}
+    limited = oe.diagnostics_["not_identified_by_their_limit"]
+    assert set(shift) == {n for n, ok in oe.identified_.items() if ok} | set(limited)
     for name, step in shift.items():
-        assert abs(step) <= 0.5 * np.sqrt(oe.std_[name] ** 2 - step**2), (name, step)
+        if name not in limited:  # the dampings' std is gone with them
+            assert abs(step) <= 0.5 * np.sqrt(oe.std_[name] ** 2 - step**2), (name, step)
     # J_theta and C_theta are never fitted (~1 % of the reflected worm terms)
     assert not oe.identified_["J_theta"] and not oe.identified_["C_theta"]
     assert oe.cov_ is not None and oe.cov_.shape == (len(oe.cov_names_),) * 2
     assert np.allclose(np.sqrt(np.diag(oe.cov_)), [oe.std_[n] for n in oe.cov_names_])
+
+
+def test_dampings_need_their_own_limit(steady):
+    """A damping needs a relative std of 5 % (``parameters.MAX_REL_STD``), as in least
+    squares; the output error's carry a 15 % floor (``OE_FLOOR``), so ``oe`` leaves
+    them at the prior. They stay free in the fit (the prior check refitted them), so
+    the rest is the joint fit's."""
+    oe, _ = steady
+    assert oe.diagnostics_["not_identified_by_their_limit"] == ["C_alpha", "C_beta"]
+    for name in ("C_alpha", "C_beta"):
+        assert not oe.identified_[name] and name not in oe.cov_names_
+        assert oe.params_[name] == getattr(PRIOR, name)
+        assert "> 0.05, the limit of" in oe.reasons_[name], oe.reasons_[name]
+        assert name in oe.diagnostics_["prior_check"]["shift"]
+    assert oe.identified_["mu_d_alpha"] and oe.identified_["J_alpha"]
 
 
 def test_crossing_residuals_match_the_noise_model(steady):

@@ -46,7 +46,7 @@ from calib.estimators.least_squares import (
     hac_covariance,
     robust_noise,
 )
-from calib.estimators.parameters import BOUNDS, ESTIMATED
+from calib.estimators.parameters import BOUNDS, ESTIMATED, MAX_REL_STD
 from calib.io.run import Run
 from calib.model import mechanics
 from calib.model.mechanics import SLOW_SPEED
@@ -239,6 +239,9 @@ class OutputErrorEstimator(Fitted):
         min_speed: link speed (rad/s) a moving window must have at its start.
         sigma_s: width of the Gaussian differentiator for the start speed, s.
         max_rel_std: relative std above which a parameter is not identified.
+        max_rel_std_of: stricter per-parameter limits, judged after the fit and the
+            prior check (default ``parameters.MAX_REL_STD``: the dampings' 5 %;
+            ``_per_parameter_limits``).
         prior_check: refit once with the estimate as the prior (what the next nightly
             run on the same logs does: its windows, weights and start follow the
             prior) and add each shift to the std (``_prior_check``).
@@ -259,6 +262,7 @@ class OutputErrorEstimator(Fitted):
     min_speed: float = 3e-4
     sigma_s: float = 0.03
     max_rel_std: float = 0.25
+    max_rel_std_of: dict[str, float] = field(default_factory=lambda: dict(MAX_REL_STD))
     prior_check: bool = True
     frozen: tuple[str, ...] = ()
     max_nfev: int = 40
@@ -580,6 +584,7 @@ class OutputErrorEstimator(Fitted):
                 self.diagnostics_["cross_check"] = cross_check(reference, self)
             if self.prior_check and any(self.identified_[n] for n in FITTED):
                 self._prior_check(runs, prior, reference)
+            self._per_parameter_limits(prior)
         return self
 
     def _prior_check(self, runs: Sequence[Run], prior: PlantParams, reference: Any) -> None:
@@ -599,7 +604,7 @@ class OutputErrorEstimator(Fitted):
         estimate's own values as the prior; the refit has no check of its own.
         """
         own = {n: self.params_[n] for n in FITTED if self.identified_[n]}
-        again = dataclasses.replace(self, prior_check=False, verbose=0)
+        again = dataclasses.replace(self, prior_check=False, max_rel_std_of={}, verbose=0)
         again.fit(runs, prior.with_values(**own), reference=reference)
         shift, lost = {}, []
         for n in own:
@@ -620,8 +625,21 @@ class OutputErrorEstimator(Fitted):
             self.reasons_[n] = (f"relative std {rel:.2g} > {self.max_rel_std:g} with the prior "
                                 f"check (refitted from its own result it moved {step:+.1%}): "
                                 "not pinned down")  # fmt: skip
-        drop = set(wide)
-        first = min((n for n in wide if n in STRIBECK), default=None)
+        self.diagnostics_["prior_check"] = {
+            "shift": shift,
+            "not_identified_by_refit": lost,
+            "not_identified_by_the_check": self._drop(set(wide), prior),
+        }
+
+    def _drop(self, names: set[str], prior: PlantParams) -> list[str]:
+        """Leave ``names`` (their reasons written) at the prior, out of the covariance.
+
+        The Stribeck curve goes whole (``mu_s`` was fitted with that ``epsilon``). The
+        others keep the joint fit's values and std: their marginal does not depend on
+        whether the file takes these. Returns what was dropped, sorted.
+        """
+        drop = set(names)
+        first = min((n for n in names if n in STRIBECK), default=None)
         for n in sorted(STRIBECK - drop) if first else []:
             if self.identified_.get(n):
                 drop.add(n)
@@ -633,11 +651,24 @@ class OutputErrorEstimator(Fitted):
             keep = [k for k, n in enumerate(self.cov_names_) if n not in drop]
             self.cov_ = self.cov_[np.ix_(keep, keep)] if keep else None
             self.cov_names_ = [self.cov_names_[k] for k in keep] if keep else []
-        self.diagnostics_["prior_check"] = {
-            "shift": shift,
-            "not_identified_by_refit": lost,
-            "not_identified_by_the_check": sorted(drop),
-        }
+        return sorted(drop)
+
+    def _per_parameter_limits(self, prior: PlantParams) -> None:
+        """The stricter limits of ``max_rel_std_of`` (least squares' ``MAX_REL_STD``).
+
+        A damping needs 5 %, or it would replace the file's with noise
+        (``parameters.MAX_REL_STD``); the output error's dampings carry a 15 % floor
+        (``OE_FLOOR``), so ``oe`` leaves them at the prior, as ``ls+oe`` always did.
+        Judged after the fit: the fit keeps them free, so the others are unchanged.
+        """
+        over = {}
+        for n, limit in self.max_rel_std_of.items():
+            v = self.params_.get(n, 0.0)
+            if self.identified_.get(n) and v and not self.std_[n] / abs(v) <= limit:
+                over[n] = self.std_[n] / abs(v)
+                self.reasons_[n] = (f"relative std {over[n]:.2g} > {limit:g}, the limit of "
+                                    f"{n} (parameters.MAX_REL_STD): not pinned down")  # fmt: skip
+        self.diagnostics_["not_identified_by_their_limit"] = self._drop(set(over), prior)
 
     def _fit(self, runs: Sequence[Run], prior: PlantParams, start: PlantParams) -> None:
         self.params_ = {n: float(getattr(prior, n)) for n in ESTIMATED}
