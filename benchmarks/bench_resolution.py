@@ -10,7 +10,8 @@ counts shape the slow motion itself, not only its record. Least squares as
 ``calibrate`` runs it (``LeastSquaresEstimator()``, Table 1 prior). Reported per
 seed and resolution: the error of ``mu_s`` and ``epsilon``, z against the std
 before the systematic checks (``std_before_checks``) and against the reported one,
-and the quantization check's shift at twice the count. Results go to the section
+the quantization check's shift at twice the count, and the output error's error
+on the same log (started from least squares). Results go to the section
 "Stribeck curve and encoder resolution" of benchmarks/RESULTS.md.
 """
 
@@ -27,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import write_section
 
 from calib.estimators.least_squares import LeastSquaresEstimator
+from calib.estimators.output_error import OutputErrorEstimator
 from calib.model.params import load_params
 from calib.sim.mismatch import MATRIX, operation_log
 
@@ -44,21 +46,25 @@ def _one(job: tuple[int, bool]) -> list[str]:
     pf = load_params(TABLE1)
     case = FINE if fine else CELL
     truth = case.truth(pf.plant)
-    ls = LeastSquaresEstimator().fit([operation_log(case, pf, seed).run], pf.plant)
+    run = operation_log(case, pf, seed).run
+    ls = LeastSquaresEstimator().fit([run], pf.plant)
+    oe = OutputErrorEstimator().fit([run], pf.plant, reference=ls)
     before = ls.diagnostics_["std_before_checks"]
     shift = (ls.diagnostics_.get("quantization") or {}).get("shift_at_twice_the_count") or {}
     rows = []
     for n in NAMES:
         t = getattr(truth, n)
         label = f"| {seed} | {ENCODERS[fine]} | `{n}` "
+        e_oe = (f"{100 * (oe.params_[n] / t - 1):+.2f} ({(oe.params_[n] - t) / oe.std_[n]:+.1f})"
+                if oe.identified_[n] else "not identified")  # fmt: skip
         if not ls.identified_[n]:
-            rows.append(label + "| not identified | | | |")
+            rows.append(label + f"| not identified | | | | {e_oe} |")
             continue
         err = ls.params_[n] - t
         q = shift.get(n)
         rows.append(
             label + f"| {100 * err / t:+.2f} | {err / before[n]:+.1f} | {err / ls.std_[n]:+.1f} "
-            f"| {'' if q is None else f'{100 * q / t:+.2f}'} |"
+            f"| {'' if q is None else f'{100 * q / t:+.2f}'} | {e_oe} |"
         )
     return rows
 
@@ -81,11 +87,13 @@ def main() -> None:
         "the std the fit judges identification on; reported z: against the std with the "
         "systematic checks and the 5 % floor of `mu_s` (4 % of `epsilon`). Quantization "
         "shift: the check's refit at twice the count (half of its excess over noise "
-        "enters the std).",
+        "enters the std). Output error: `OutputErrorEstimator()` from least squares on "
+        "the same log, error % (z), a second look at the same data through the encoders' "
+        "crossing times.",
         "",
         "| seed | encoders | parameter | error % | z before the checks | reported z "
-        "| quantization shift % |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| quantization shift % | output error % (z) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
         *rows,
     ])  # fmt: skip
     write_section("Stribeck curve and encoder resolution", body)
