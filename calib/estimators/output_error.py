@@ -667,7 +667,8 @@ class OutputErrorEstimator(Fitted):
             if self.identified_.get(n) and v and not self.std_[n] / abs(v) <= limit:
                 over[n] = self.std_[n] / abs(v)
                 self.reasons_[n] = (f"relative std {over[n]:.2g} > {limit:g}, the limit of "
-                                    f"{n} (parameters.MAX_REL_STD): not pinned down")  # fmt: skip
+                                    f"{n}: not known well enough to replace the file's "
+                                    "value")  # fmt: skip
         self.diagnostics_["not_identified_by_their_limit"] = self._drop(set(over), prior)
 
     def _fit(self, runs: Sequence[Run], prior: PlantParams, start: PlantParams) -> None:
