@@ -600,7 +600,7 @@ def main() -> None:
     ap.add_argument("--matrix", action="store_true",
                     help="run the mismatch matrix alone (issue 13)")  # fmt: skip
     ap.add_argument("--estimators", default=",".join(ESTIMATORS),
-                    help="with --matrix: comma-separated, of ls, ekf")  # fmt: skip
+                    help="with --matrix: comma-separated, of ls, ekf, ls+oe")  # fmt: skip
     args = ap.parse_args()
     if args.matrix:
         mismatch_matrix(args.seeds or 20, args.processes, tuple(args.estimators.split(",")))
