@@ -2,6 +2,7 @@
 
     python benchmarks/bench_estimators.py [--seeds 50] [--processes 2] [--repeats 3]
     python benchmarks/bench_estimators.py --matrix [--seeds 20] [--processes 2]
+    python benchmarks/bench_estimators.py --matrix --rigs --estimators ls,ekf,ls+oe
 
 Speed: least squares on a 10-minute 600 Hz log (target 5 s or less), as shipped
 (its extra fits: quantization check, Stribeck check, cross-validation) and with
@@ -31,6 +32,10 @@ Mismatch matrix (``--matrix``, issue 13; runs alone): per cell of
 estimated by least squares (as ``calibrate``) and the EKF; per parameter and cell
 the identified fraction, mean error, rms z and coverage, and the criteria missed
 (``calib.estimators.matrix``). Its seeds are the logs' seeds (profile and noise).
+With ``--rigs`` the cells are ``calib.sim.mismatch.RIGS``, beyond the issue's list:
+rigs that sample at 1000 or 300 Hz, count 1000 or 8192 per worm revolution, or
+convert the torques with 10 bits, where the estimators' numbers were set at 600 Hz,
+2000 counts and 12 bits.
 
 Every random number is seeded: the excitation profiles (``SPEED_PROFILE_SEED``,
 ``PROFILE_SEED``) and the sensor noise of each run (``SPEED_NOISE_SEED``,
@@ -83,7 +88,7 @@ from calib.estimators.matrix import (
 from calib.estimators.parameters import ESTIMATED, EXCESS_OVER
 from calib.model.params import ParameterFile, PlantParams, load_params
 from calib.sim.breakaway_test import breakaway_runs
-from calib.sim.mismatch import MATRIX, operation_log
+from calib.sim.mismatch import MATRIX, RIGS, operation_log
 from calib.sim.profiles import excitation
 from calib.sim.simulate import simulate
 
@@ -512,18 +517,21 @@ def _band(d: dict[str, float]) -> str:
 MATRIX_PRIOR = Path(__file__).resolve().parents[1] / "datasets" / "params" / "paper-table1.yaml"
 
 
-def _matrix_job(job: tuple[int, int, tuple[str, ...]]) -> CellResult:
-    cell, seed, estimators = job
-    return run_cell(MATRIX[cell], seed, load_params(MATRIX_PRIOR), estimators)
+def _matrix_job(job: tuple[bool, int, int, tuple[str, ...]]) -> CellResult:
+    rigs, cell, seed, estimators = job
+    return run_cell((RIGS if rigs else MATRIX)[cell], seed, load_params(MATRIX_PRIOR), estimators)
 
 
-def mismatch_matrix(seeds: int, processes: int, estimators: tuple[str, ...]) -> None:
+def mismatch_matrix(seeds: int, processes: int, estimators: tuple[str, ...],
+                    rigs: bool = False) -> None:  # fmt: skip
     """The matrix at ``seeds`` seeds per cell; its section of RESULTS.md.
 
     With least squares among ``estimators`` the section is "Mismatch matrix", for
-    the EKF alone "Mismatch matrix (EKF)".
+    the EKF alone "Mismatch matrix (EKF)". ``rigs``: the cells of ``RIGS`` (other
+    rates, encoders, torque channels), section "Mismatch matrix, other rigs".
     """
-    jobs = [(c, s, estimators) for c in range(len(MATRIX)) for s in range(seeds)]
+    cells = RIGS if rigs else MATRIX
+    jobs = [(rigs, c, s, estimators) for c in range(len(cells)) for s in range(seeds)]
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     if processes <= 1:
@@ -534,11 +542,11 @@ def mismatch_matrix(seeds: int, processes: int, estimators: tuple[str, ...]) -> 
     wall = time.perf_counter() - t0
     stats = {
         est: {case.name: summarize([r for r in results if r.case == case.name], est)
-              for case in MATRIX}
+              for case in cells}
         for est in estimators
     }  # fmt: skip
     slide = []
-    for case in MATRIX:
+    for case in cells:
         sl = [r.sliding for r in results if r.case == case.name]
         regime = {True: "steady", False: "stick-slip", None: "either"}[case.steady]
         slide.append(
@@ -549,12 +557,13 @@ def mismatch_matrix(seeds: int, processes: int, estimators: tuple[str, ...]) -> 
             f"| {np.mean([x['stops_per_s'] for x in sl]):.1f} "
             f"| {max(x['stops_per_s'] for x in sl):.1f} |"
         )
-    rows = table(MATRIX, stats)
+    rows = table(cells, stats)
     print("\n".join(slide))
     print("\n".join(rows))
     body = "\n".join([
-        f"`python benchmarks/bench_estimators.py --matrix --seeds {seeds} --processes "
-        f"{processes} --estimators {','.join(estimators)}`: {len(MATRIX)} cells x {seeds} "
+        f"`python benchmarks/bench_estimators.py --matrix{' --rigs' if rigs else ''} --seeds "
+        f"{seeds} --processes {processes} --estimators {','.join(estimators)}`: "
+        f"{len(cells)} cells{' of `calib.sim.mismatch.RIGS`' if rigs else ''} x {seeds} "
         "seeds, each a 60 s closed-loop log of ordinary use "
         "(`calib.sim.mismatch.operation_log`, seed = profile and noise seed), "
         "controller and prior on `datasets/params/paper-table1.yaml`, the truth the cell's "
@@ -587,6 +596,9 @@ def mismatch_matrix(seeds: int, processes: int, estimators: tuple[str, ...]) -> 
         "",
         *rows,
     ])  # fmt: skip
+    if rigs:
+        write_section("Mismatch matrix, other rigs", body)
+        return
     suffix = "" if "ls" in estimators else " (ls+oe)" if "ls+oe" in estimators else " (EKF)"
     write_section("Mismatch matrix" + suffix, body)
 
@@ -599,11 +611,14 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="timed runs per configuration")
     ap.add_argument("--matrix", action="store_true",
                     help="run the mismatch matrix alone (issue 13)")  # fmt: skip
+    ap.add_argument("--rigs", action="store_true",
+                    help="with --matrix: the other rigs' cells (mismatch.RIGS)")  # fmt: skip
     ap.add_argument("--estimators", default=",".join(ESTIMATORS),
                     help="with --matrix: comma-separated, of ls, ekf, ls+oe")  # fmt: skip
     args = ap.parse_args()
     if args.matrix:
-        mismatch_matrix(args.seeds or 20, args.processes, tuple(args.estimators.split(",")))
+        mismatch_matrix(args.seeds or 20, args.processes, tuple(args.estimators.split(",")),
+                        rigs=args.rigs)  # fmt: skip
         return
     args.seeds = args.seeds or 50
     sp = speed(args.repeats)

@@ -1,6 +1,8 @@
 """The mismatch matrix of issue 13 at a CI-sized seed count (the full one: the benchmark).
 
-Every cell of ``calib.sim.mismatch.MATRIX`` is simulated for ``SEEDS`` (60 s
+Every cell of ``calib.sim.mismatch.MATRIX``, and of ``RIGS`` (rigs that sample,
+count and convert otherwise than the 600 Hz, 2000-count, 12-bit rig the estimators'
+numbers were set on), is simulated for ``SEEDS`` (60 s
 closed-loop logs of ordinary use, controller and prior on the paper's Table 1)
 and estimated by least squares (as ``calibrate``) and by the EKF; the two cells where
 least squares leaves the Stribeck curve at the prior (``FILLED_CELLS``) also by
@@ -37,10 +39,13 @@ from calib.estimators.matrix import (
 )
 from calib.estimators.parameters import ESTIMATED
 from calib.model.params import ParameterFile, load_params
-from calib.sim.mismatch import MATRIX, SLOW_SPEED, Mismatch, operation_log, slow_sliding
+from calib.sim.config import SimConfig
+from calib.sim.mismatch import MATRIX, RIGS, SLOW_SPEED, Mismatch, operation_log, slow_sliding
 
 PRIOR = Path(__file__).resolve().parents[1] / "datasets" / "params" / "paper-table1.yaml"
 SEEDS = (0, 1)
+#: the issue's cells and the other rigs'
+CELLS = MATRIX + RIGS
 #: the issue: at least 20 % of the sliding time below 0.006 rad/s
 MIN_SLOW_SHARE = 0.2
 #: a stick-slip cell stalls and restarts on its slow plateaus (measured 12-13 /s);
@@ -75,7 +80,7 @@ def prior_file() -> ParameterFile:
 @pytest.fixture(scope="module")
 def results(prior_file: ParameterFile) -> dict[str, list[CellResult]]:
     """Every cell at ``SEEDS``: the truth, both estimators, the sliding statistics."""
-    return {c.name: [run_cell(c, s, prior_file) for s in SEEDS] for c in MATRIX}
+    return {c.name: [run_cell(c, s, prior_file) for s in SEEDS] for c in CELLS}
 
 
 @pytest.fixture(scope="module")
@@ -87,7 +92,7 @@ def filled(prior_file: ParameterFile) -> dict[str, list[CellResult]]:
 
 def _cases(params: tuple[str, ...], failing: dict[tuple[str, str], str]) -> list:
     out = []
-    for case in MATRIX:
+    for case in CELLS:
         for n in params:
             why = failing.get((case.name, n))
             marks = [pytest.mark.xfail(reason=why, strict=True)] if why else []
@@ -96,7 +101,8 @@ def _cases(params: tuple[str, ...], failing: dict[tuple[str, str], str]) -> list
 
 
 def test_xfail_marks_name_real_cells_and_parameters() -> None:
-    cells = {c.name for c in MATRIX}
+    cells = {c.name for c in CELLS}
+    assert len(cells) == len(CELLS)  # the results are keyed by name
     assert all(c in cells and n in ESTIMATED for c, n in LS_FAILING_TODAY)
 
 
@@ -132,7 +138,23 @@ def test_slow_sliding_one_way_is_refused_with_its_sliding_named(
     assert "both directions" in ls.reasons_["mu_s_beta"]
 
 
-@pytest.mark.parametrize("case", MATRIX, ids=[c.name for c in MATRIX])
+def test_rigs_log_at_their_rate_and_resolution(prior_file: ParameterFile) -> None:
+    """The other rigs' logs are what their cells say: sampled at the rig's rate, the
+    worm angles in the rig's counts, the motor torques on the rig's ADC steps."""
+    for case in RIGS:
+        run = operation_log(case, prior_file, seed=0, duration=2.0).run
+        rate = case.rate_hz or prior_file.controller.rate_hz
+        assert np.diff(run.data["t"].to_numpy()) == pytest.approx(1.0 / rate, rel=1e-9)
+        count = 2 * np.pi / case.worm_counts  # rad at the worm
+        lsb = 2 * SimConfig.tau_m_range / 2.0**case.adc_bits  # N m
+        for c, q in (("phi_alpha", count), ("tau_m_alpha", lsb)):
+            steps = run.data[c].to_numpy() / q
+            assert np.abs(steps - np.round(steps)).max() < 1e-6, (case.name, c)
+            # and not on a grid twice as coarse: the step is the rig's, not finer
+            assert np.abs(steps / 2 - np.round(steps / 2)).max() > 0.4, (case.name, c)
+
+
+@pytest.mark.parametrize("case", CELLS, ids=[c.name for c in CELLS])
 def test_cells_slide_as_labelled(results: dict[str, list[CellResult]], case: Mismatch) -> None:
     for r in results[case.name]:
         s = r.sliding

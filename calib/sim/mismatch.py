@@ -69,6 +69,9 @@ class Mismatch:
             40 Hz from 2^20 counts slides steadily (:func:`slow_sliding`).
         worm_counts: counts per revolution of the worm encoders (the estimators' and
             the ``worm`` speed feedback's).
+        rate_hz: the rig's control and logging rate, Hz (None: the prior file's
+            ``controller.rate_hz``, 600 Hz for Table 1).
+        adc_bits: resolution of the torque channels and the DAC (12: the paper's rig).
         steady: what the cell's slow sliding is (``True`` steady, ``False``
             stick-slip, ``None`` either: it stalls on some seeds only), checked from
             the truth columns by :func:`slow_sliding` in the tests.
@@ -86,6 +89,8 @@ class Mismatch:
     slow_fraction: float = 0.45
     link_counts: int = 2**20
     worm_counts: int = SimConfig.worm_counts
+    rate_hz: float | None = None
+    adc_bits: int = SimConfig.adc_bits
     steady: bool | None = True
 
     def truth(self, prior: PlantParams) -> PlantParams:
@@ -159,8 +164,10 @@ def operation_log(
         "velocity_cutoff_hz": case.velocity_cutoff_hz,
         "position_source": case.position_source,
     }
+    rate = prior_file.controller.rate_hz if case.rate_hz is None else case.rate_hz
     ctrl = dataclasses.replace(
-        prior_file, controller=dataclasses.replace(prior_file.controller, extra=extra)
+        prior_file,
+        controller=dataclasses.replace(prior_file.controller, extra=extra, rate_hz=rate),
     )
     truth = case.truth(prior_file.plant)
     res = simulate(
@@ -169,7 +176,10 @@ def operation_log(
         operation_profile(duration, seed, case.slow_fraction),
         duration,
         SimConfig(
-            t_current=case.t_current, link_counts=case.link_counts, worm_counts=case.worm_counts
+            t_current=case.t_current,
+            link_counts=case.link_counts,
+            worm_counts=case.worm_counts,
+            adc_bits=case.adc_bits,
         ),
         seed=seed,
         metadata={"mismatch": case.name},
@@ -247,4 +257,18 @@ MATRIX: tuple[Mismatch, ...] = (
         slow_fraction=0.6,
         steady=False,
     ),
+)
+
+#: beyond the issue's list: rigs that sample, count and convert otherwise. The
+#: estimators' numbers were set at 600 Hz with 2000-count worm encoders and 12-bit
+#: torques (the paper's rig and this project's simulator); in these cells they are
+#: not. The controller runs at the rig's rate too. Coarser worm encoders stall the
+#: slow plateaus on some seeds (the position loop reads them), as does 300 Hz
+#: (measured over 20 seeds: up to 6.2 and 0.4 stops/s).
+RIGS: tuple[Mismatch, ...] = (
+    Mismatch("sampled at 1000 Hz", rate_hz=1000.0),
+    Mismatch("sampled at 300 Hz", rate_hz=300.0, steady=None),
+    Mismatch("worm encoders 1000 counts", worm_counts=1000, steady=None),
+    Mismatch("worm encoders 8192 counts", worm_counts=8192),
+    Mismatch("torques 10-bit", adc_bits=10),
 )
