@@ -8,6 +8,7 @@ shared by the tests of a module (each costs a few seconds); draws are kept at
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -27,8 +28,9 @@ from calib.cli.main import app
 from calib.estimators.parameters import ESTIMATED
 from calib.io import write_run
 from calib.jobs.calibrate import CalibrationInputError, calibrate
-from calib.model.params import PLANT_KEYS, load_params
+from calib.model.params import PLANT_KEYS, load_params, save_params
 from calib.sim.config import SimConfig
+from calib.sim.mismatch import RIGS, operation_log
 from calib.sim.profiles import constant
 from calib.sim.simulate import simulate
 from calib.validation.criteria import check_run
@@ -139,6 +141,33 @@ def test_calibration_set_identifies_the_dampings_mu_s_and_epsilon(tmp_path, tabl
     g = r.validation.data_gate
     assert g is not None and g.passed and len(g.new) == 1
     assert g.not_gated == [str(BREAKAWAY)]
+
+
+def test_a_rig_at_300_hz_calibrates_end_to_end(tmp_path):
+    """A rig that controls and logs at 300 Hz (its file says so): estimated, gated on
+    its held-out data and validated in closed loop at its own rate, nothing retuned
+    (docs/estimators.md, "Other rigs"). mu_d within the matrix's 0.5 % (measured
+    +0.09 / +0.05 %, std 0.32 / 0.28 %) and within 3 reported std."""
+    table1 = load_params(TABLE1)
+    rig = RIGS[1]
+    assert rig.rate_hz == 300.0
+    pf = dataclasses.replace(
+        table1, controller=dataclasses.replace(table1.controller, rate_hz=rig.rate_hz)
+    )
+    save_params(pf, tmp_path / "rig.yaml")
+    res = operation_log(rig, pf, seed=3, duration=60.0)
+    write_run(res.run, tmp_path / "rig.csv")
+    out = tmp_path / "new.yaml"
+    r = calibrate([tmp_path / "rig.csv"], out, tmp_path / "rig.yaml", draws=DRAWS, seed=0)
+    assert r.status == "written", r.message
+    doc = load_params(out, node=None)
+    assert doc.controller.rate_hz == rig.rate_hz
+    truth = rig.truth(table1.plant)
+    for key in ("mu_d_alpha", "mu_d_beta"):
+        err = abs(getattr(doc.plant, key) - getattr(truth, key))
+        assert err < min(0.005 * getattr(truth, key), 3 * doc.calibration["std"][key]), key
+    g = r.validation.data_gate
+    assert g is not None and g.passed and len(g.new) == 1
 
 
 def test_cli_keeps_what_the_data_did_not_identify(cli_run, table1):
