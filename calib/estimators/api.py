@@ -9,10 +9,11 @@ import numpy as np
 
 from calib.estimators.breakaway import BreakawayEstimator
 from calib.estimators.ekf import TRACKED, DriftEKF
+from calib.estimators.fusion import fuse
 from calib.estimators.inputs import check_runs
 from calib.estimators.least_squares import STRIBECK as LS_STRIBECK
 from calib.estimators.least_squares import LeastSquaresEstimator
-from calib.estimators.output_error import OutputErrorEstimator, disagreement
+from calib.estimators.output_error import OE_FLOOR, OutputErrorEstimator, disagreement
 from calib.estimators.parameters import ESTIMATED
 from calib.estimators.parameters import prior_std as default_prior_std
 from calib.estimators.result import Estimate, merge
@@ -152,43 +153,62 @@ def _output_error(runs: Sequence[Run], prior: PlantParams,
 
 def _stribeck_from_output_error(out: Estimate, ls: LeastSquaresEstimator,
                                 runs: Sequence[Run], prior: PlantParams) -> Estimate:  # fmt: skip
-    """``ls+oe``: the Stribeck parameters ``out`` left at the prior, from the output error.
+    """``ls+oe``: the Stribeck curve from the output error where it adds information.
 
     The output error (started from and cross-checked against ``ls``) fits the plant
     to the encoders' crossing times over short windows, stick-slip ones included, so
-    it sees the slow motion least squares drops. Only what ``out`` did not identify
-    is taken from it, with the output error's own covariance among those parameters,
-    uncorrelated with the rest (``merge``); ``mu_d``, ``J`` and ``C`` stay least
-    squares'. Its full result is under ``diagnostics["oe"]``. The fill is refused
-    when the output error differs from least squares on ``mu_d`` or ``J`` by more than
-    3 combined std (``output_error.disagreement``): it did not follow the windows.
-    Measured on the mismatch matrix (benchmarks/RESULTS.md, "Output error where least
-    squares refuses", 260 logs): least squares left the curve at the prior in 65; 5
-    fills refused, 4 of them wrong; of the 60 taken, every value within 3 std and 57
-    within the issue's 3 % (``mu_s``) and 15 % (``epsilon``).
+    it sees the slow motion least squares drops. Two uses, both limited to
+    ``STRIBECK``; ``mu_d``, ``J`` and ``C`` stay least squares':
+
+    - **fill**: what ``out`` left at the prior is taken from it, with the output
+      error's own covariance among those parameters, uncorrelated with the rest
+      (``merge``). Measured on the mismatch matrix (benchmarks/RESULTS.md, "Output
+      error where least squares refuses", 260 logs): least squares left the curve at
+      the prior in 65; 5 fills refused, 4 of them wrong; of the 60 taken, every value
+      within 3 std and 57 within the issue's 3 % (``mu_s``) and 15 % (``epsilon``).
+    - **intersection**: what ``out`` identified with a std above the output error's
+      floor (``OE_FLOOR``: below it the output error cannot be the more certain) is
+      intersected with the output error's estimate (``fusion.fuse``, covariance
+      intersection: the two use one log, with an unknown correlation). Where the
+      output error is the more certain it moves the value, else it leaves it.
+
+    Both are refused when the output error differs from least squares on ``mu_d`` or
+    ``J`` by more than 3 combined std (``output_error.disagreement``): it did not
+    follow the windows. Its full result is under ``diagnostics["oe"]``.
     """
     missing = [n for n in STRIBECK if not out.identified[n]]
-    if not missing:
+    loose = [n for n in STRIBECK if out.identified[n] and n in out.cov_names
+             and out.std[n] and out.std[n] > OE_FLOOR[n] * abs(out.params[n])]  # fmt: skip
+    if not missing and not loose:
         return out.with_diagnostics(oe={"fitted": False, "why": "mu_s and epsilon identified "
-                                        "without it"})  # fmt: skip
+                                        "without it, their std at or below its floor"})  # fmt: skip
     oe = OutputErrorEstimator().fit(runs, prior, reference=ls)
     found = [n for n in missing if oe.identified_[n]]
+    names = list(oe.cov_names_) if oe.cov_ is not None else []
+    shared = [n for n in loose if oe.identified_[n] and n in names]
     off = disagreement(oe.diagnostics_.get("cross_check", {}))
     refused = None
-    if off and found:
+    if off and (found or shared):
         refused = (f"it differs from least squares on {off[0]} by {off[1]:+.1f} combined "
                    "std, so its windows' plant did not follow this log: not trusted")  # fmt: skip
-        found = []
-    out = out.with_diagnostics(oe={**oe.diagnostics_, "params": dict(oe.params_),
-                                   "std": dict(oe.std_), "identified": dict(oe.identified_),
-                                   "asked": missing, "filled": found,
-                                   "refused": refused})  # fmt: skip
+        found, shared = [], []
+    diag = {**oe.diagnostics_, "params": dict(oe.params_), "std": dict(oe.std_),
+            "identified": dict(oe.identified_), "asked": missing, "filled": found,
+            "intersected": shared, "refused": refused}  # fmt: skip
+    if shared:
+        before = {n: (out.params[n], out.std[n]) for n in shared}
+        oe_est = Estimate(params=dict(oe.params_), identified=dict(oe.identified_),
+                          cov=oe.cov_, cov_names=names)  # fmt: skip
+        out, w = fuse(out, oe_est, shared)
+        diag.update(intersection_weight=w, before_intersection=before)
+    out = out.with_diagnostics(oe=diag)
     if not found:
-        reasons = {n: f"{out.reasons[n]}; output error: "
-                      f"{refused or oe.reasons_.get(n, 'not identified')}"
-                   for n in missing}  # fmt: skip
-        return dataclasses.replace(out, reasons={**out.reasons, **reasons})
-    names = list(oe.cov_names_) if oe.cov_ is not None else []
+        if missing:
+            reasons = {n: f"{out.reasons[n]}; output error: "
+                          f"{refused or oe.reasons_.get(n, 'not identified')}"
+                       for n in missing}  # fmt: skip
+            out = dataclasses.replace(out, reasons={**out.reasons, **reasons})
+        return out
     if all(n in names for n in found):
         idx = [names.index(n) for n in found]
         cov = oe.cov_[np.ix_(idx, idx)]
