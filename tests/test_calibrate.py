@@ -141,6 +141,10 @@ def test_calibration_set_identifies_the_dampings_mu_s_and_epsilon(tmp_path, tabl
     g = r.validation.data_gate
     assert g is not None and g.passed and len(g.new) == 1
     assert g.not_gated == [str(BREAKAWAY)]
+    # the breakaway test pins the curve below the output error's floors (mu_s 1 %,
+    # epsilon 10 %): it could not be the more certain, so the jobs' ls+oe skips it
+    oe = r.estimates.diagnostics["oe"]
+    assert oe["fitted"] is False and "floor" in oe["why"], oe
 
 
 def test_a_rig_at_300_hz_calibrates_end_to_end(tmp_path):

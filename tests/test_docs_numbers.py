@@ -76,6 +76,13 @@ def test_estimator_thresholds_and_floors():
     gate = float(find(r"`mu_d` or a worm inertia by more than ([0-9.]+) combined std", est))
     assert gate == AGREE_Z
     assert set(AGREE_ON) == {"mu_d_alpha", "mu_d_beta", "J_alpha", "J_beta"}
+    # ls+oe intersects least squares' curve where its std is above these floors
+    from calib.estimators.output_error import OE_FLOOR
+
+    found = re.search(r"\(`OE_FLOOR`: ([0-9.]+) % and ([0-9.]+) %;", est)
+    assert found is not None
+    assert OE_FLOOR["mu_s_alpha"] == OE_FLOOR["mu_s_beta"] == float(found.group(1)) / 100
+    assert OE_FLOOR["epsilon"] == float(found.group(2)) / 100
 
 
 # --------------------------------------------------------------------------- calibrate

@@ -5,7 +5,7 @@ so its true covariance for a given cross-covariance ``Pab`` is
 ``Ga Pa Ga^T + Gb Pb Gb^T + Ga Pab Gb^T + Gb Pab^T Ga^T``, computed here from the
 definition, not by the module. The intersection's covariance must bound it for every
 ``Pab`` that makes the joint covariance valid (docs/estimators.md, "Least squares and
-the output error on the same log").
+the output error on one log").
 """
 
 from __future__ import annotations

@@ -263,3 +263,36 @@ def test_prior_check_refuses_a_stribeck_curve_that_moves_with_its_start():
         assert not both.identified[name] and both.params[name] == getattr(PRIOR, name)
         assert "output error:" in both.reasons[name], both.reasons[name]
     assert "with the prior check" in both.reasons["epsilon"], both.reasons["epsilon"]
+
+
+def test_ls_plus_oe_intersects_a_loose_least_squares_curve_with_the_output_errors():
+    """The matrix's epsilon x0.5 cell, seed 6 (60 s): least squares identifies the curve
+    but extrapolates mu_s from the 6-30 % of the excess the slow plateaus see, +3.55 %
+    (std 5.4 %, beyond the issue's 3 %); the output error, on the crossing times,
+    +2.89 % (std 1.2 %). Least squares' mu_s std is above the output error's floor
+    (1 %), so ``ls+oe`` intersects the two (covariance intersection: one log, unknown
+    correlation) and takes the more certain one; epsilon's std (4.5 %) is below the
+    output error's floor (10 %) and stays least squares' (docs/estimators.md, "Least
+    squares and the output error on one log")."""
+    from calib.estimators.api import estimate
+    from calib.sim.mismatch import MATRIX
+
+    both, truth = _ls_plus_oe_on_the_matrix(10, seed=6)
+    ls = estimate([operation_log(MATRIX[10], PRIOR_FILE, seed=6, duration=60.0).run], PRIOR, "ls")
+    oe = both.diagnostics["oe"]
+    assert oe["filled"] == [] and oe["intersected"] == ["mu_s_alpha", "mu_s_beta"]
+    assert abs(ls.params["mu_s_alpha"] / truth.mu_s_alpha - 1) > TOL["mu_s_alpha"]
+    for name in ("mu_s_alpha", "mu_s_beta", "epsilon"):
+        assert both.identified[name]
+        err = both.params[name] - getattr(truth, name)
+        assert abs(err / getattr(truth, name)) < TOL[name], (name, err)
+        assert abs(err) <= 3 * both.std[name], (name, err, both.std[name])
+    # the intersection never claims more than the more certain of the two
+    for name in ("mu_s_alpha", "mu_s_beta"):
+        assert both.std[name] >= min(ls.std[name], oe["std"][name]) * (1 - 1e-9)
+        assert oe["before_intersection"][name][0] == pytest.approx(ls.params[name])
+    assert both.params["epsilon"] == ls.params["epsilon"]
+    for name in ("mu_d_alpha", "mu_d_beta", "J_alpha", "J_beta"):
+        assert both.params[name] == ls.params[name] and both.std[name] == ls.std[name]
+    d = np.sqrt(np.diag(both.cov))
+    assert np.linalg.eigvalsh(both.cov / np.outer(d, d)).min() > 0

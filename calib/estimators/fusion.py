@@ -11,7 +11,7 @@ consistent for every cross-correlation:
 with ``w`` in [0, 1] chosen to minimize det P (scale-free: the Stribeck parameters
 differ by two orders of magnitude). For one parameter it picks the estimate with the
 smaller variance; for a block it may blend them. docs/estimators.md, "Least squares
-and the output error on the same log", gives the derivation of the covariance
+and the output error on one log", gives the derivation of the covariance
 below and the tests that check it.
 """
 
