@@ -99,3 +99,12 @@ def test_fuse_replaces_the_block_and_keeps_the_covariance_valid() -> None:
     assert np.linalg.eigvalsh(out.cov * np.outer(s, s)).min() >= -1e-12
     # other more certain here: the fused std is below base's
     assert out.std["epsilon"] < base.std["epsilon"]
+
+
+def test_a_covariance_that_is_not_positive_definite_is_named() -> None:
+    good = np.eye(2)
+    singular = np.array([[1.0, 1.0], [1.0, 1.0]])
+    with pytest.raises(ValueError, match="not positive definite"):
+        intersect(np.zeros(2), good, np.zeros(2), singular)
+    with pytest.raises(ValueError, match="do not match"):
+        intersect(np.zeros(2), good, np.zeros(3), np.eye(3))

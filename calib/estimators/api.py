@@ -199,8 +199,11 @@ def _stribeck_from_output_error(out: Estimate, ls: LeastSquaresEstimator,
         before = {n: (out.params[n], out.std[n]) for n in shared}
         oe_est = Estimate(params=dict(oe.params_), identified=dict(oe.identified_),
                           cov=oe.cov_, cov_names=names)  # fmt: skip
-        out, w = fuse(out, oe_est, shared)
-        diag.update(intersection_weight=w, before_intersection=before)
+        try:
+            out, w = fuse(out, oe_est, shared)
+            diag.update(intersection_weight=w, before_intersection=before)
+        except ValueError as e:  # a degenerate block: least squares' curve stays
+            diag.update(intersected=[], intersection_skipped=str(e))
     out = out.with_diagnostics(oe=diag)
     if not found:
         if missing:

@@ -62,6 +62,11 @@ def intersect(xa: NDArray[np.float64], pa: NDArray[np.float64],
     s = np.sqrt(np.diag(pa))
     if not np.all(s > 0) or not np.all(np.diag(pb) > 0):
         raise ValueError("intersect: a covariance without a positive variance")
+    try:  # Cholesky first: a covariance that is not positive definite is named, not inverted
+        for m in (pa, pb):
+            np.linalg.cholesky(m / np.outer(s, s))
+    except np.linalg.LinAlgError:
+        raise ValueError("intersect: a covariance that is not positive definite") from None
     ia, ib = np.linalg.inv(pa / np.outer(s, s)), np.linalg.inv(pb / np.outer(s, s))
 
     def logdet(w: float) -> float:
