@@ -15,7 +15,7 @@ TrackingOpt = Annotated[
 #: --estimator (calib.estimators.api.ESTIMATORS)
 ESTIMATOR_HELP = (
     "ls, ekf, both, oe or ls+oe (ls with mu_s and epsilon from the output "
-    "error where least squares leaves them)"
+    "error where least squares leaves them or has them loosely)"
 )
 EstimatorOpt = Annotated[str, typer.Option(help=ESTIMATOR_HELP)]
 DrawsOpt = Annotated[int, typer.Option(help="validation plants drawn")]
