@@ -59,7 +59,7 @@ def test_the_bound_holds_for_every_correlation(seed: int) -> None:
         assert gap.min() >= -1e-9
 
 
-def test_the_fused_value_lies_between_and_its_std_is_not_below_the_smaller() -> None:
+def test_the_weight_is_in_range_and_det_p_no_larger_than_either_end() -> None:
     rng = np.random.default_rng(3)
     scale = np.array([1e-3, 1e-4])
     pa, pb = _random_cov(rng, 2, scale), _random_cov(rng, 2, scale)

@@ -9,6 +9,7 @@ cut to keep the file near a minute (on a quiet machine): 40 s of log, 60 windows
 
 from __future__ import annotations
 
+import functools
 import json
 
 import numpy as np
@@ -212,14 +213,20 @@ def test_disagreement_names_the_worst_of_mu_d_and_j_beyond_three_std():
     assert disagreement({}) is None
 
 
+@functools.lru_cache(maxsize=4)
+def _matrix_run(cell: int, seed: int):
+    """A 60 s log of the mismatch matrix's ``cell`` (simulated once per module)."""
+    from calib.sim.mismatch import MATRIX
+
+    return operation_log(MATRIX[cell], PRIOR_FILE, seed=seed, duration=60.0).run
+
+
 def _ls_plus_oe_on_the_matrix(cell: int, seed: int):
     """``ls+oe`` on a 60 s log of the mismatch matrix's ``cell``; the estimate and truth."""
     from calib.estimators.api import estimate
     from calib.sim.mismatch import MATRIX
 
-    case = MATRIX[cell]
-    run = operation_log(case, PRIOR_FILE, seed=seed, duration=60.0).run
-    return estimate([run], PRIOR, "ls+oe"), case.truth(PRIOR)
+    return estimate([_matrix_run(cell, seed)], PRIOR, "ls+oe"), MATRIX[cell].truth(PRIOR)
 
 
 def test_ls_plus_oe_refuses_a_stribeck_curve_whose_fit_disagrees_on_j():
@@ -275,10 +282,9 @@ def test_ls_plus_oe_intersects_a_loose_least_squares_curve_with_the_output_error
     output error's floor (10 %) and stays least squares' (docs/estimators.md, "Least
     squares and the output error on one log")."""
     from calib.estimators.api import estimate
-    from calib.sim.mismatch import MATRIX
 
     both, truth = _ls_plus_oe_on_the_matrix(10, seed=6)
-    ls = estimate([operation_log(MATRIX[10], PRIOR_FILE, seed=6, duration=60.0).run], PRIOR, "ls")
+    ls = estimate([_matrix_run(10, 6)], PRIOR, "ls")
     oe = both.diagnostics["oe"]
     assert oe["filled"] == [] and oe["intersected"] == ["mu_s_alpha", "mu_s_beta"]
     assert abs(ls.params["mu_s_alpha"] / truth.mu_s_alpha - 1) > TOL["mu_s_alpha"]

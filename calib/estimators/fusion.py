@@ -62,12 +62,14 @@ def intersect(xa: NDArray[np.float64], pa: NDArray[np.float64],
     s = np.sqrt(np.diag(pa))
     if not np.all(s > 0) or not np.all(np.diag(pb) > 0):
         raise ValueError("intersect: a covariance without a positive variance")
+    scale = np.outer(s, s)
+    qa, qb = pa / scale, pb / scale
     try:  # Cholesky first: a covariance that is not positive definite is named, not inverted
-        for m in (pa, pb):
-            np.linalg.cholesky(m / np.outer(s, s))
+        for q in (qa, qb):
+            np.linalg.cholesky(q)
     except np.linalg.LinAlgError:
         raise ValueError("intersect: a covariance that is not positive definite") from None
-    ia, ib = np.linalg.inv(pa / np.outer(s, s)), np.linalg.inv(pb / np.outer(s, s))
+    ia, ib = np.linalg.inv(qa), np.linalg.inv(qb)
 
     def logdet(w: float) -> float:
         sign, value = np.linalg.slogdet(w * ia + (1.0 - w) * ib)
@@ -80,7 +82,6 @@ def intersect(xa: NDArray[np.float64], pa: NDArray[np.float64],
     info = w * ia + (1.0 - w) * ib
     p = np.linalg.inv(info)
     ga, gb = p @ (w * ia), p @ ((1.0 - w) * ib)
-    scale = np.outer(s, s)
     # back to the parameters' units: P = S p S, gains S g S^-1
     return Intersection(
         x=(s * (ga @ (xa / s) + gb @ (xb / s))),
