@@ -302,3 +302,29 @@ def test_ls_plus_oe_intersects_a_loose_least_squares_curve_with_the_output_error
         assert both.params[name] == ls.params[name] and both.std[name] == ls.std[name]
     d = np.sqrt(np.diag(both.cov))
     assert np.linalg.eigvalsh(both.cov / np.outer(d, d)).min() > 0
+
+
+def test_ls_plus_oe_keeps_least_squares_curve_on_a_log_sliding_slowly_one_way():
+    """The rig with 1000-count worm encoders, seed 4 (60 s): least squares used 0.0 s of
+    slow steady sliding moving + and 2.9 s moving -, and identifies mu_s at -3.1 /
+    -3.9 % with a 5 % std. The output error's there is -2.9 / -4.5 % with a std of
+    0.96 %, its floor, measured on logs that slide slowly both ways: intersected, it
+    was at z -4.6. So ``ls+oe`` does not intersect under ``INTERSECT_MIN_SLOW_S`` one
+    way, and least squares' curve, whose std covers its error, stands
+    (docs/estimators.md, "Where it was too sure")."""
+    from calib.estimators.api import INTERSECT_MIN_SLOW_S, estimate
+    from calib.sim.mismatch import RIGS
+
+    run = operation_log(RIGS[2], PRIOR_FILE, seed=4, duration=60.0).run
+    truth = RIGS[2].truth(PRIOR)
+    both = estimate([run], PRIOR, "ls+oe")
+    ls = estimate([run], PRIOR, "ls")
+    plus, minus = both.diagnostics["ls"]["slow_sliding_s"]
+    assert min(plus, minus) < INTERSECT_MIN_SLOW_S, (plus, minus)
+    oe = both.diagnostics["oe"]
+    assert oe["fitted"] is False and "0.0 s of slow steady sliding" in oe["why"], oe
+    for name in ("mu_s_alpha", "mu_s_beta", "epsilon"):
+        assert both.identified[name]
+        assert both.params[name] == ls.params[name] and both.std[name] == ls.std[name]
+        err = both.params[name] - getattr(truth, name)
+        assert abs(err) <= 3 * both.std[name], (name, err, both.std[name])

@@ -32,6 +32,13 @@ JOB_ESTIMATOR = "ls+oe"
 #: the Stribeck parameters ``ls+oe`` asks the output error for where least squares and
 #: a breakaway test left them at the prior (least squares' own set, in ESTIMATED's order)
 STRIBECK = tuple(n for n in ESTIMATED if n in LS_STRIBECK)
+#: s of slow steady sliding least squares must have used each way before ``ls+oe``
+#: intersects its curve with the output error's. The output error's floor
+#: (``OE_FLOOR``) was measured on logs that slide slowly both ways; on a one-way log
+#: (the matrix's bound, ``matrix.MIN_SLOW_S_EACH_WAY``) its std was 4.6 times too
+#: small (docs/estimators.md, "Where it was too sure"), so there least squares' std,
+#: which carries the one direction, stands
+INTERSECT_MIN_SLOW_S = 3.0
 
 
 def _clean(x: float) -> float | None:
@@ -170,7 +177,9 @@ def _stribeck_from_output_error(out: Estimate, ls: LeastSquaresEstimator,
       floor (``OE_FLOOR``: below it the output error cannot be the more certain) is
       intersected with the output error's estimate (``fusion.fuse``, covariance
       intersection: the two use one log, with an unknown correlation). Where the
-      output error is the more certain it moves the value, else it leaves it.
+      output error is the more certain it moves the value, else it leaves it. Only
+      where least squares used ``INTERSECT_MIN_SLOW_S`` of slow steady sliding each
+      way (``_one_way``).
 
     Both are refused when the output error differs from least squares on ``mu_d`` or
     ``J`` by more than 3 combined std (``output_error.disagreement``): it did not
@@ -179,9 +188,13 @@ def _stribeck_from_output_error(out: Estimate, ls: LeastSquaresEstimator,
     missing = [n for n in STRIBECK if not out.identified[n]]
     loose = [n for n in STRIBECK if out.identified[n] and n in out.cov_names
              and out.std[n] and out.std[n] > OE_FLOOR[n] * abs(out.params[n])]  # fmt: skip
+    one_way = _one_way(ls) if loose else None
+    if one_way:
+        loose = []
     if not missing and not loose:
-        return out.with_diagnostics(oe={"fitted": False, "why": "mu_s and epsilon identified "
-                                        "without it, their std at or below its floor"})  # fmt: skip
+        why = one_way or "their std at or below its floor"
+        why = f"mu_s and epsilon identified without it, {why}"
+        return out.with_diagnostics(oe={"fitted": False, "why": why})
     oe = OutputErrorEstimator().fit(runs, prior, reference=ls)
     found = [n for n in missing if oe.identified_[n]]
     names = list(oe.cov_names_) if oe.cov_ is not None else []
@@ -195,6 +208,8 @@ def _stribeck_from_output_error(out: Estimate, ls: LeastSquaresEstimator,
     diag = {**oe.diagnostics_, "params": dict(oe.params_), "std": dict(oe.std_),
             "identified": dict(oe.identified_), "asked": missing, "filled": found,
             "intersected": shared, "refused": refused}  # fmt: skip
+    if one_way:
+        diag["intersection_skipped"] = one_way
     if shared:
         before = {n: (out.params[n], out.std[n]) for n in shared}
         oe_est = Estimate(params=dict(oe.params_), identified=dict(oe.identified_),
@@ -225,6 +240,21 @@ def _stribeck_from_output_error(out: Estimate, ls: LeastSquaresEstimator,
         cov_names=found,
     )
     return merge(out, fill)
+
+
+def _one_way(ls: LeastSquaresEstimator) -> str | None:
+    """Why ``ls+oe`` does not intersect on this log, or None: slow sliding one way.
+
+    Least squares' slow steady sliding (``diagnostics_["slow_sliding_s"]``) below
+    ``INTERSECT_MIN_SLOW_S`` in either direction: outside the logs the output error's
+    floor was measured on.
+    """
+    plus, minus = ls.diagnostics_.get("slow_sliding_s", (np.inf, np.inf))
+    if min(plus, minus) >= INTERSECT_MIN_SLOW_S:
+        return None
+    return (f"least squares' std kept: it used {plus:.1f} s of slow steady sliding "
+            f"moving + and {minus:.1f} s moving -, under {INTERSECT_MIN_SLOW_S:g} s one way, "
+            "where the output error's floor was not measured")  # fmt: skip
 
 
 def _with_breakaway(out: Estimate, runs: Sequence[Run], prior: PlantParams) -> Estimate:

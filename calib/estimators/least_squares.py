@@ -422,6 +422,8 @@ class LeastSquaresEstimator(Fitted):
         prep, frozen = self._fit_core(runs, prior, set(self.frozen))
         # what the data pin down, before the systematic checks below widen it
         self.diagnostics_["std_before_checks"] = dict(self.std_)
+        # s of usable slow steady sliding moving + and moving - (``_slow_note``)
+        self.diagnostics_["slow_sliding_s"] = list(self._slow_time)
         self.diagnostics_["stick_slip"] = {
             "window_s": WINDOW_S,
             "slow_fraction_dropped": [float(x) for x in self._stick_slip],
