@@ -83,6 +83,12 @@ def test_estimator_thresholds_and_floors():
     assert found is not None
     assert OE_FLOOR["mu_s_alpha"] == OE_FLOOR["mu_s_beta"] == float(found.group(1)) / 100
     assert OE_FLOOR["epsilon"] == float(found.group(2)) / 100
+    # ... only where least squares slid slowly this long each way
+    from calib.estimators.api import INTERSECT_MIN_SLOW_S
+    from calib.estimators.matrix import MIN_SLOW_S_EACH_WAY
+
+    each_way = find(r"\(`INTERSECT_MIN_SLOW_S`:\s+([0-9.]+) s of slow steady sliding each way", est)
+    assert float(each_way) == INTERSECT_MIN_SLOW_S == MIN_SLOW_S_EACH_WAY
 
 
 # --------------------------------------------------------------------------- calibrate
