@@ -328,3 +328,7 @@ def test_ls_plus_oe_keeps_least_squares_curve_on_a_log_sliding_slowly_one_way():
         assert both.params[name] == ls.params[name] and both.std[name] == ls.std[name]
         err = both.params[name] - getattr(truth, name)
         assert abs(err) <= 3 * both.std[name], (name, err, both.std[name])
+    # what the rule keeps out was too sure: the output error's own mu_s_beta there
+    own = estimate([run], PRIOR, "oe")
+    err = own.params["mu_s_beta"] - truth.mu_s_beta
+    assert own.identified["mu_s_beta"] and abs(err) > 3 * own.std["mu_s_beta"], (err, own.std)

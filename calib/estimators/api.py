@@ -35,9 +35,9 @@ STRIBECK = tuple(n for n in ESTIMATED if n in LS_STRIBECK)
 #: s of slow steady sliding least squares must have used each way before ``ls+oe``
 #: intersects its curve with the output error's. The output error's floor
 #: (``OE_FLOOR``) was measured on logs that slide slowly both ways; on a one-way log
-#: (the matrix's bound, ``matrix.MIN_SLOW_S_EACH_WAY``) its std was 4.6 times too
-#: small (docs/estimators.md, "Where it was too sure"), so there least squares' std,
-#: which carries the one direction, stands
+#: (the matrix's bound, ``matrix.MIN_SLOW_S_EACH_WAY``) its ``mu_s_beta`` was 4.6 of
+#: its std off (docs/estimators.md, "Where it was too sure"), so there least
+#: squares' curve and std, which carry the one direction, stand
 INTERSECT_MIN_SLOW_S = 3.0
 
 
