@@ -249,7 +249,7 @@ def _one_way(ls: LeastSquaresEstimator) -> str | None:
     ``INTERSECT_MIN_SLOW_S`` in either direction: outside the logs the output error's
     floor was measured on.
     """
-    plus, minus = ls.diagnostics_.get("slow_sliding_s", (np.inf, np.inf))
+    plus, minus = ls.diagnostics_["slow_sliding_s"]  # every fit sets it
     if min(plus, minus) >= INTERSECT_MIN_SLOW_S:
         return None
     return (f"least squares' std kept: it used {plus:.1f} s of slow steady sliding "
